@@ -1,0 +1,62 @@
+"""Helpers for frozen, validated config dataclasses and key=value overrides."""
+
+import dataclasses
+import json
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """An invalid configuration value; the message is one line naming the problem."""
+
+
+def check(condition: bool, message: str) -> None:
+    """Raise ``ConfigError(message)`` unless ``condition``."""
+    if not condition:
+        raise ConfigError(message)
+
+
+def parse_value(text: str, current: Any) -> Any:
+    """Parse a command-line override string into the type of ``current``."""
+    if isinstance(current, bool):
+        low = text.lower()
+        if low in ("1", "true", "yes", "on"):
+            return True
+        if low in ("0", "false", "no", "off"):
+            return False
+        raise ConfigError(f"expected a boolean, got {text!r}")
+    if isinstance(current, int):
+        try:
+            return int(text)
+        except ValueError:
+            raise ConfigError(f"expected an integer, got {text!r}") from None
+    if isinstance(current, float):
+        try:
+            return float(text)
+        except ValueError:
+            raise ConfigError(f"expected a number, got {text!r}") from None
+    if isinstance(current, tuple):
+        try:
+            value = json.loads(text if text.startswith("[") else f"[{text}]")
+        except json.JSONDecodeError:
+            raise ConfigError(f"expected a comma-separated list, got {text!r}") from None
+        return tuple(value)
+    if current is None:
+        try:
+            return json.loads(text)
+        except json.JSONDecodeError:
+            return text
+    return text
+
+
+def replace_checked(cfg: Any, **overrides: Any) -> Any:
+    """``dataclasses.replace`` that names an unknown field instead of a TypeError."""
+    names = {f.name for f in dataclasses.fields(cfg)}
+    for key in overrides:
+        if key not in names:
+            raise ConfigError(f"unknown {type(cfg).__name__} key {key!r}")
+    return dataclasses.replace(cfg, **overrides)
+
+
+def to_dict(cfg: Any) -> dict:
+    """A JSON-friendly dict of a (possibly nested) config dataclass."""
+    return json.loads(json.dumps(dataclasses.asdict(cfg), default=str))

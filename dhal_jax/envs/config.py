@@ -1,0 +1,94 @@
+"""Configuration of the skateboard world (paper Sec. III-C, Table II, appendix tables).
+
+Defaults follow the reference implementation where the paper is silent; where the two
+disagree, the choice is a field here (see ``shared/reference/DHAL_FACTS.md``).
+"""
+
+import dataclasses
+
+from dhal_jax.config_utils import check
+
+SCENES = ("flat", "slope", "step", "uneven")
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    # --- scene and timing ---
+    scene: str = "flat"                 # mjcf/scene_<scene>.xml
+    sim_dt: float = 0.005               # physics step (reference 0.005 s)
+    decimation: int = 4                 # physics steps per control step (50 Hz policy)
+    episode_length_s: float = 20.0
+    solver_iterations: int = 4          # MJX solver; 2 lets the robot sink through the deck
+    solver_ls_iterations: int = 8
+    # --- commands ---
+    cmd_vx_range: tuple = (-1.6, 1.6)
+    cmd_yaw_range: tuple = (-0.8, 0.8)
+    cmd_deadband: float = 0.2           # |vx|, |yaw| <= deadband -> 0
+    cmd_resample_s: float = 10.0
+    # --- phase (Table II) ---
+    cycle_period_s: float = 4.0         # T; deployment used 2.5 s
+    still_threshold: float = 0.15       # ||cmd|| below -> still
+    phase_lpf_alpha: float = 0.35       # c <- alpha * new + (1 - alpha) * old (settles at 1)
+    phase_lpf_reference_bug: bool = False  # reference's 0.35 new + 0.75 old (settles at 1.4)
+    # --- observations ---
+    history_len: int = 20
+    obs_noise: bool = True
+    noise_euler: float = 0.08
+    noise_angvel: float = 0.4
+    noise_gravity: float = 0.05
+    noise_q: float = 0.05
+    noise_qd: float = 0.1
+    # --- rewards ---
+    clip_group_rewards: bool = True     # reference clips each group's total at >= 0
+    contact_force_threshold: float = 2.0   # N, a foot/wheel is in contact above this
+    on_board_distance: float = 0.06     # m, foot within this of its deck marker
+    on_board_height: float = 0.05       # m, |foot z - marker z| below this
+    collision_force_threshold: float = 0.1
+    board_body_height: float = 0.15     # target z_body - z_deck
+    # --- domain randomisation (appendix table) ---
+    randomize: bool = True
+    friction_range: tuple = (0.6, 2.0)
+    added_mass_range: tuple = (0.0, 3.0)
+    com_offset_range: tuple = (-0.2, 0.2)   # paper "Added COM" [-0.2, 0.2]; metres? see docs
+    com_offset_scale: float = 0.05          # metres per unit of com_offset_range (reference uses cm-scale shifts)
+    motor_strength_range: tuple = (0.8, 1.2)
+    push_robots: bool = True
+    push_interval_s: float = 8.0
+    push_max_vel: float = 0.5
+    action_delay_range_s: tuple = (0.0, 0.02)
+    rolling_friction: bool = True
+    rolling_force_range: tuple = (10.0, 25.0)
+    rolling_speed_threshold: float = 0.3
+    # --- termination ---
+    max_trunk_tilt: float = 1.3
+    max_board_tilt: float = 1.2
+    max_yaw_diff: float = 0.8
+    # --- reset ---
+    glide_reset_fraction: float = 0.5
+
+    def __post_init__(self):
+        check(self.scene in SCENES, f"unknown scene {self.scene!r}; choose one of {', '.join(SCENES)}")
+        check(self.sim_dt > 0, f"sim_dt must be > 0, got {self.sim_dt}")
+        check(self.decimation >= 1, f"decimation must be >= 1, got {self.decimation}")
+        check(self.episode_length_s > 0, f"episode_length_s must be > 0, got {self.episode_length_s}")
+        check(self.cycle_period_s > 0, f"cycle_period_s must be > 0, got {self.cycle_period_s}")
+        check(0 < self.phase_lpf_alpha <= 1, f"phase_lpf_alpha must be in (0, 1], got {self.phase_lpf_alpha}")
+        check(self.history_len >= 1, f"history_len must be >= 1, got {self.history_len}")
+        check(self.solver_iterations >= 1, f"solver_iterations must be >= 1, got {self.solver_iterations}")
+        check(0.0 <= self.glide_reset_fraction <= 1.0,
+              f"glide_reset_fraction must be in [0, 1], got {self.glide_reset_fraction}")
+        for name in ("cmd_vx_range", "cmd_yaw_range", "friction_range", "added_mass_range",
+                     "com_offset_range", "motor_strength_range", "action_delay_range_s",
+                     "rolling_force_range"):
+            lo, hi = getattr(self, name)
+            check(lo <= hi, f"{name} must be (low, high) with low <= high, got {(lo, hi)}")
+        check(self.friction_range[0] > 0, f"friction_range must be positive, got {self.friction_range}")
+        check(self.action_delay_range_s[0] >= 0, "action_delay_range_s must be >= 0")
+
+    @property
+    def control_dt(self) -> float:
+        return self.sim_dt * self.decimation
+
+    @property
+    def episode_steps(self) -> int:
+        return int(round(self.episode_length_s / self.control_dt))
