@@ -5,6 +5,7 @@ disagree, the choice is a field here (see ``shared/reference/DHAL_FACTS.md``).
 """
 
 import dataclasses
+import math
 
 from dhal_jax.config_utils import check
 
@@ -43,10 +44,17 @@ class EnvConfig:
     contact_force_threshold: float = 2.0   # N, a foot/wheel is in contact above this
     on_board_distance: float = 0.06     # m, foot within this of its deck marker
     on_board_height: float = 0.05       # m, |foot z - marker z| below this
+    on_board_force_distance: float = 0.12  # m, a pressed foot (board force) within this counts
     collision_force_threshold: float = 0.1
     board_body_height: float = 0.15     # target z_body - z_deck
     # --- domain randomisation (appendix table) ---
-    randomize: bool = True
+    randomize: bool = True              # master switch; the randomize_* fields switch pieces
+    randomize_friction: bool = True
+    randomize_mass: bool = True
+    randomize_com: bool = True
+    randomize_motor_strength: bool = True
+    randomize_delay: bool = True
+    randomize_rolling_force: bool = True  # off: the midpoint of rolling_force_range
     friction_range: tuple = (0.6, 2.0)
     added_mass_range: tuple = (0.0, 3.0)
     com_offset_range: tuple = (-0.2, 0.2)   # paper "Added COM" [-0.2, 0.2]; metres? see docs
@@ -84,10 +92,22 @@ class EnvConfig:
             check(lo <= hi, f"{name} must be (low, high) with low <= high, got {(lo, hi)}")
         check(self.friction_range[0] > 0, f"friction_range must be positive, got {self.friction_range}")
         check(self.action_delay_range_s[0] >= 0, "action_delay_range_s must be >= 0")
+        lo, hi = self.delay_substeps_range
+        check(lo <= hi, f"action_delay_range_s {self.action_delay_range_s} holds no whole multiple of sim_dt")
+        check(self.on_board_force_distance >= self.on_board_distance,
+              "on_board_force_distance must be >= on_board_distance")
+        check(self.on_board_distance > 0 and self.on_board_height > 0,
+              "on_board_distance and on_board_height must be > 0")
 
     @property
     def control_dt(self) -> float:
         return self.sim_dt * self.decimation
+
+    @property
+    def delay_substeps_range(self) -> tuple:
+        """(low, high) inclusive action delay in whole physics substeps of sim_dt."""
+        lo_s, hi_s = self.action_delay_range_s
+        return math.ceil(lo_s / self.sim_dt - 1e-9), math.floor(hi_s / self.sim_dt + 1e-9)
 
     @property
     def episode_steps(self) -> int:

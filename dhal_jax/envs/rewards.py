@@ -1,0 +1,174 @@
+"""The three reward groups of the multi-critic (paper Table II; appendix weight table).
+
+Every term's per-step value is ``weight x expression x dt`` (``dt`` = control dt), times
+delta_glide for glide terms and delta_push for push terms (``PhaseState.glide`` /
+``.push``). Each group's total is the sum of its terms, clipped at >= 0 when
+``cfg.clip_group_rewards`` (reference implementation).
+
+Choices where the paper leaves room (all documented in the term functions):
+- feet_on_board uses the combined position/force detection of ``contacts.py``.
+- contact_num (appendix Eq. "contact-num"): R = 2 R_skateb - P_ground,
+  R_skateb = sum_i on_board_i + 4 [all four on board],
+  P_ground = sum_{i in {FR, RR}} (1 - on_board_i) + ground_i. The paper's indices {0, 2} are
+  the right (pushing) feet, FR and RR in our LEGS order. The paper writes delta_glide inside
+  R_skateb and P_ground *and* in Table II; we apply it once, like every other glide term.
+- feet_distance: exp(-3 sum ||marker - foot||) over the free feet FR, RR, RL (reference).
+- lin_vel tracks the command's vx against the base vx in the body frame (paper: x only).
+- joint_acc divides by the control dt; lin_vel_z and ang_vel_xy use body-frame velocities.
+- action_rate is the (unsquared) norm, as the paper writes it.
+"""
+
+import dataclasses
+
+import jax.numpy as jnp
+
+from dhal_jax.envs import robot
+from dhal_jax.envs.math import projected_gravity, quat_rotate_inverse
+from dhal_jax.envs.phase import PhaseState
+
+GROUPS = ("glide", "push", "sim2real")
+LIN_VEL_SIGMA = 0.5
+YAW_SIGMA = 0.2
+FEET_DISTANCE_SCALE = 3.0
+BOARD_HEIGHT_SCALE = 4.0
+JOINT_ACC_CLIP = 10.0
+LIN_VEL_Z_CLIP = 1.5
+ANG_VEL_XY_CLIP = 1.0
+#: The paper's feet {0, 2} of the ground-contact penalty: FR and RR (the pushing feet).
+PUSH_FEET_IDX = (robot.LEGS.index("FR"), robot.LEGS.index("RR"))
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardWeights:
+    """Reward weights (appendix table "Reward weights", multi-critic column)."""
+
+    # glide critic
+    feet_on_board: float = 0.3
+    contact_num: float = 0.3
+    feet_distance: float = 1.8
+    joint_pos: float = 1.2
+    glide_hip_pos: float = 1.2
+    # push critic
+    lin_vel: float = 1.6
+    ang_vel: float = 0.8
+    push_hip_pos: float = 0.6
+    orientation: float = -2.0
+    # sim2real critic
+    wheel_contact: float = 0.8
+    board_height: float = 1.0
+    joint_acc: float = -2.5e-7
+    collisions: float = -1.0
+    action_rate: float = -0.22
+    delta_torques: float = -1.0e-7
+    torques: float = -1.0e-5
+    lin_vel_z: float = -0.1
+    ang_vel_xy: float = -0.01
+    base_orientation: float = -25.0
+
+
+#: term key -> RewardWeights field
+TERM_WEIGHTS = {
+    "glide/feet_on_board": "feet_on_board",
+    "glide/contact_num": "contact_num",
+    "glide/feet_distance": "feet_distance",
+    "glide/joint_pos": "joint_pos",
+    "glide/hip_pos": "glide_hip_pos",
+    "push/lin_vel": "lin_vel",
+    "push/ang_vel": "ang_vel",
+    "push/hip_pos": "push_hip_pos",
+    "push/orientation": "orientation",
+    "sim2real/wheel_contact": "wheel_contact",
+    "sim2real/board_height": "board_height",
+    "sim2real/joint_acc": "joint_acc",
+    "sim2real/collisions": "collisions",
+    "sim2real/action_rate": "action_rate",
+    "sim2real/delta_torques": "delta_torques",
+    "sim2real/torques": "torques",
+    "sim2real/lin_vel_z": "lin_vel_z",
+    "sim2real/ang_vel_xy": "ang_vel_xy",
+    "sim2real/base_orientation": "base_orientation",
+}
+
+
+def contact_number(contacts):
+    """R = 2 R_skateb - P_ground (appendix Eq. contact-num, without delta_glide)."""
+    on_board = contacts.on_board
+    r_skateb = jnp.sum(on_board) + 4.0 * jnp.all(on_board > 0.5)
+    idx = jnp.asarray(PUSH_FEET_IDX)
+    p_ground = jnp.sum(1.0 - on_board[idx]) + jnp.sum(contacts.ground[idx])
+    return 2.0 * r_skateb - p_ground
+
+
+def _hip_error(q, pose):
+    return jnp.sum((q[robot.HIP_IDX] - pose[robot.HIP_IDX]) ** 2)
+
+
+def glide_expressions(sim, contacts):
+    """Unweighted glide-critic expressions (Table II)."""
+    glide_pose = jnp.asarray(robot.GLIDE_POSE)
+    free = robot.FREE_FOOT_IDX
+    dist = jnp.linalg.norm(sim.targets_pos[free] - sim.feet_pos[free], axis=-1)
+    return {
+        "glide/feet_on_board": jnp.sum(contacts.on_board),
+        "glide/contact_num": contact_number(contacts),
+        "glide/feet_distance": jnp.exp(-FEET_DISTANCE_SCALE * jnp.sum(dist)),
+        "glide/joint_pos": jnp.exp(-jnp.sum((sim.q - glide_pose) ** 2)),
+        "glide/hip_pos": jnp.exp(-_hip_error(sim.q, glide_pose)),
+    }
+
+
+def push_expressions(sim, command):
+    """Unweighted push-critic expressions (Table II)."""
+    v_body = quat_rotate_inverse(sim.base_quat, sim.base_linvel)
+    gravity = projected_gravity(sim.base_quat)
+    return {
+        "push/lin_vel": jnp.exp(-((command[0] - v_body[0]) ** 2) / LIN_VEL_SIGMA),
+        "push/ang_vel": jnp.exp(-((command[2] - sim.base_angvel[2]) ** 2) / YAW_SIGMA),
+        "push/hip_pos": jnp.exp(-_hip_error(sim.q, jnp.asarray(robot.DEFAULT_POSE))),
+        "push/orientation": jnp.sum(gravity[:2] ** 2),
+    }
+
+
+def sim2real_expressions(sim, prev_sim, action, last_action, contacts, cfg, dt):
+    """Unweighted sim2real-critic expressions (Table II)."""
+    v_body = quat_rotate_inverse(sim.base_quat, sim.base_linvel)
+    gravity = projected_gravity(sim.base_quat)
+    qdd = jnp.clip(prev_sim.qd - sim.qd, -JOINT_ACC_CLIP, JOINT_ACC_CLIP) / dt
+    height = sim.base_pos[2] - sim.deck_pos[2] - cfg.board_body_height
+    return {
+        "sim2real/wheel_contact": jnp.all(contacts.wheels > 0.5).astype(jnp.float32),
+        "sim2real/board_height": jnp.exp(-BOARD_HEIGHT_SCALE * jnp.abs(height)),
+        "sim2real/joint_acc": jnp.sum(qdd ** 2),
+        "sim2real/collisions": jnp.sum(sim.collision_force > cfg.collision_force_threshold).astype(jnp.float32),
+        "sim2real/action_rate": jnp.linalg.norm(action - last_action),
+        "sim2real/delta_torques": jnp.sum((sim.tau - prev_sim.tau) ** 2),
+        "sim2real/torques": jnp.sum(sim.tau ** 2),
+        "sim2real/lin_vel_z": jnp.clip(v_body[2], -LIN_VEL_Z_CLIP, LIN_VEL_Z_CLIP) ** 2,
+        "sim2real/ang_vel_xy": jnp.sum(jnp.clip(sim.base_angvel[:2], -ANG_VEL_XY_CLIP, ANG_VEL_XY_CLIP) ** 2),
+        "sim2real/base_orientation": jnp.sum(gravity[:2] ** 2),
+    }
+
+
+def compute_rewards(sim, prev_sim, action, last_action, contacts, phase, command, cfg, weights, dt):
+    """(groups, terms): group totals and every weighted term (see module docstring).
+
+    ``phase`` is the ``PhaseState`` after this step (its glide/push indicators weight the
+    glide/push groups); ``prev_sim`` is the previous control step's SimFrame.
+    """
+    if not isinstance(phase, PhaseState):
+        raise TypeError(f"compute_rewards: phase must be a PhaseState (its indicators), got {type(phase).__name__}")
+    expressions = {
+        **glide_expressions(sim, contacts),
+        **push_expressions(sim, command),
+        **sim2real_expressions(sim, prev_sim, action, last_action, contacts, cfg, dt),
+    }
+    indicator = {"glide": phase.glide, "push": phase.push, "sim2real": 1.0}
+    terms = {}
+    for name, value in expressions.items():
+        group = name.split("/")[0]
+        terms[name] = getattr(weights, TERM_WEIGHTS[name]) * value * dt * indicator[group]
+    groups = {}
+    for group in GROUPS:
+        total = sum(v for k, v in terms.items() if k.startswith(group + "/"))
+        groups[group] = jnp.maximum(total, 0.0) if cfg.clip_group_rewards else total
+    return groups, terms

@@ -1,0 +1,143 @@
+"""The MJX scene: loading ``mjcf/scene_<scene>.xml`` and reading a ``SimFrame`` off ``mjx.Data``.
+
+Contact forces are decoded from the solver's constraint forces (``d._impl.efc_force``): with
+a pyramidal cone and condim 3, a contact's normal force is the sum of its 4 pyramid-edge
+forces. Each SimFrame force entry sums the contacts between its geom and a set of geoms
+(``SceneIndex.force_geom`` / ``force_other``, looked up by name); in MJX the contact list's
+geoms are constants of the model, so the mapping folds away under jit. Ground = every geom
+of the world body.
+"""
+
+import dataclasses
+
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from dhal_jax import MJCF_DIR
+from dhal_jax.envs import robot
+from dhal_jax.envs.types import SimFrame
+
+#: Geoms whose contacts are undesired collisions (SimFrame.collision_force order).
+COLLISION_GEOMS = ("trunk", "FR_calf", "RR_calf", "RL_calf")
+#: Pyramid edges per contact (condim 3).
+PYRAMID_EDGES = 4
+
+
+def scene_path(scene: str):
+    return MJCF_DIR / f"scene_{scene}.xml"
+
+
+def load_scene(cfg) -> mujoco.MjModel:
+    """MjModel of ``cfg.scene`` with the EnvConfig's timestep and solver iterations."""
+    model = mujoco.MjModel.from_xml_path(str(scene_path(cfg.scene)))
+    model.opt.timestep = cfg.sim_dt
+    model.opt.iterations = cfg.solver_iterations
+    model.opt.ls_iterations = cfg.solver_ls_iterations
+    return model
+
+
+def _name2id(model, kind, names):
+    return np.array([mujoco.mj_name2id(model, kind, n) for n in names], np.int32)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SceneIndex:
+    """Static ids and addresses of the scene (numpy), looked up by name."""
+
+    trunk: int
+    deck: int
+    root_qpos: int
+    root_dof: int
+    joint_qpos: np.ndarray     # (12,) robot.JOINT_NAMES
+    joint_dof: np.ndarray      # (12,)
+    feet: np.ndarray           # (4,) foot geoms, robot.LEGS order
+    targets: np.ndarray        # (4,) deck marker sites
+    pair_ground: np.ndarray    # (npair,) bool: the pair touches a ground (world) geom
+    force_geom: np.ndarray     # (16,) geom of each SimFrame force entry:
+                               # foot_board 4 | foot_ground 4 | wheel_ground 4 | collision 4
+    force_other: np.ndarray    # (16, ngeom) bool: contacts of force_geom with these geoms count
+
+    @staticmethod
+    def build(model: mujoco.MjModel) -> "SceneIndex":
+        body, geom, site, joint = (mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_GEOM,
+                                   mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_JOINT)
+        jids = _name2id(model, joint, robot.JOINT_NAMES)
+        root = mujoco.mj_name2id(model, joint, "root")
+        feet = _name2id(model, geom, robot.FOOT_GEOMS)
+        wheels = _name2id(model, geom, robot.WHEEL_GEOMS)
+        deck_geom = mujoco.mj_name2id(model, geom, "deck")
+        collision = _name2id(model, geom, COLLISION_GEOMS)
+        for names, ids in ((robot.JOINT_NAMES, jids), (robot.FOOT_GEOMS, feet),
+                           (robot.WHEEL_GEOMS, wheels), (COLLISION_GEOMS, collision)):
+            missing = [n for n, i in zip(names, ids) if i < 0]
+            if missing:
+                raise ValueError(f"scene model lacks {', '.join(missing)}")
+        on_ground = model.geom_bodyid[model.pair_geom1] == 0
+        pair_ground = on_ground | (model.geom_bodyid[model.pair_geom2] == 0)
+
+        ground = model.geom_bodyid == 0
+        deck = np.arange(model.ngeom) == deck_geom
+        every = np.ones(model.ngeom, bool)
+        other = [deck] * 4 + [ground] * 8 + [every] * 4
+        return SceneIndex(
+            trunk=mujoco.mj_name2id(model, body, "trunk"),
+            deck=mujoco.mj_name2id(model, body, "deck"),
+            root_qpos=int(model.jnt_qposadr[root]),
+            root_dof=int(model.jnt_dofadr[root]),
+            joint_qpos=model.jnt_qposadr[jids].astype(np.int32),
+            joint_dof=model.jnt_dofadr[jids].astype(np.int32),
+            feet=feet,
+            targets=_name2id(model, site, robot.TARGET_SITES),
+            pair_ground=pair_ground,
+            force_geom=np.concatenate([feet, feet, wheels, collision]),
+            force_other=np.stack(other),
+        )
+
+
+def contact_normal_forces(d: mjx.Data) -> jnp.ndarray:
+    """Normal force (ncon,) of every contact of the MJX contact list (0 where inactive)."""
+    contact = d._impl.contact
+    addr = contact.efc_address
+    edges = d._impl.efc_force[jnp.maximum(addr, 0)[:, None] + jnp.arange(PYRAMID_EDGES)[None]]
+    return jnp.where(addr >= 0, edges.sum(-1), 0.0)
+
+
+def body_linvel(d: mjx.Data, body: int, root: int) -> jnp.ndarray:
+    """World-frame linear velocity of ``body``'s frame origin (cvel is about the subtree com)."""
+    cvel = d.cvel[body]
+    return cvel[3:] + jnp.cross(cvel[:3], d.xpos[body] - d.subtree_com[root])
+
+
+def contact_map(d: mjx.Data, idx: SceneIndex) -> jnp.ndarray:
+    """(16, ncon) 0/1: which contacts of the list add to each SimFrame force entry."""
+    g1, g2 = d._impl.contact.geom[:, 0], d._impl.contact.geom[:, 1]
+    geom = jnp.asarray(idx.force_geom)[:, None]
+    other = jnp.asarray(idx.force_other)
+    hit = ((g1[None] == geom) & other[:, g2]) | ((g2[None] == geom) & other[:, g1])
+    return hit.astype(jnp.float32)
+
+
+def read_frame(d: mjx.Data, idx: SceneIndex) -> SimFrame:
+    """The SimFrame of one env's ``mjx.Data`` (see ``envs/types.py``)."""
+    forces = contact_map(d, idx) @ contact_normal_forces(d)
+    r, v = idx.root_qpos, idx.root_dof
+    return SimFrame(
+        base_pos=d.xpos[idx.trunk],
+        base_quat=d.xquat[idx.trunk],
+        base_linvel=d.qvel[v:v + 3],
+        base_angvel=d.qvel[v + 3:v + 6],
+        q=d.qpos[idx.joint_qpos],
+        qd=d.qvel[idx.joint_dof],
+        tau=d.actuator_force,
+        deck_pos=d.xpos[idx.deck],
+        deck_quat=d.xquat[idx.deck],
+        deck_linvel=body_linvel(d, idx.deck, idx.trunk),
+        feet_pos=d.geom_xpos[idx.feet],
+        targets_pos=d.site_xpos[idx.targets],
+        foot_board_force=forces[0:4],
+        foot_ground_force=forces[4:8],
+        wheel_ground_force=forces[8:12],
+        collision_force=forces[12:16],
+    )

@@ -1,0 +1,222 @@
+"""The MJX skateboard world: ``SkateboardEnv.reset/step`` (paper Sec. III-C, Fig. 3 "world").
+
+One env per call (``jax.vmap`` for a batch). A control step (50 Hz) is ``cfg.decimation``
+physics substeps of ``mjx.step``; in each substep:
+
+- the joint target is the previous action's target for the first ``dr.delay_substeps``
+  substeps (action delay), then ``q_default + 0.25 a`` (robot.ACTION_SCALE);
+- the leg position servos (mjcf/go1.xml, Kp 40 / Kd 1 scaled per env by the motor strengths,
+  torques clipped to the effort limits) track it;
+- the rolling-friction force (``randomization.rolling_friction_force``) acts on the deck.
+
+Every ``push_interval_s`` the trunk gets a random horizontal velocity kick (+-push_max_vel);
+every ``cmd_resample_s`` a new command. Domain randomisation (``randomization.DRParams``,
+sampled at reset and kept in ``info["dr"]``) enters through a per-env ``mjx.Model``
+(``env_model``): friction of every contact pair, trunk mass and COM, servo gains.
+
+Episodes end on failure (``termination.check_termination``), on a non-finite physics state
+(reset of that env only, ``metrics["nan_reset"]``; counted as a failure, since the
+policy's actions usually cause it), or on timeout (``info["truncation"]`` = 1: PPO
+bootstraps with ``info["terminal_critic"]``). Ended envs restart from a fresh ``reset``;
+``reward``, ``done``, ``metrics`` and ``obs["dynamics"]`` stay those of the ended step.
+
+Reset: with probability ``glide_reset_fraction`` the ``glide`` keyframe (all feet on the
+deck, deck level), else the ``push`` keyframe; the push start begins its cycle clock at
+T/4 (phase 1, the push half of the cycle).
+"""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+from mujoco import mjx
+
+from dhal_jax.config_utils import replace_checked
+from dhal_jax.envs import robot
+from dhal_jax.envs.commands import sample_command
+from dhal_jax.envs.config import EnvConfig
+from dhal_jax.envs.contacts import contacts_init, detect_contacts
+from dhal_jax.envs.observations import (CLEAN_FRAME_SIZE, CRITIC_SIZE, FRAME_SIZE, actor_frame,
+                                        clean_frame, critic_obs, fill_history, push_history)
+from dhal_jax.envs.phase import phase_init, phase_step, phase_value
+from dhal_jax.envs.randomization import rolling_friction_force, sample_dr
+from dhal_jax.envs.rewards import GROUPS, RewardWeights, compute_rewards
+from dhal_jax.envs.sim import SceneIndex, body_linvel, load_scene, read_frame
+from dhal_jax.envs.termination import check_termination
+from dhal_jax.envs.types import ObsSpec, State
+
+#: Keyframes of mjcf/go1.xml used at reset, in this order (index 0 = glide).
+RESET_KEYS = ("glide", "push")
+
+
+def keyframe_data(mj_model: mujoco.MjModel, name: str) -> mujoco.MjData:
+    """C MuJoCo data at keyframe ``name``, forwarded (positions, contacts, forces)."""
+    key = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_KEY, name)
+    if key < 0:
+        raise ValueError(f"scene model has no keyframe {name!r}")
+    data = mujoco.MjData(mj_model)
+    mujoco.mj_resetDataKeyframe(mj_model, data, key)
+    mujoco.mj_forward(mj_model, data)
+    return data
+
+
+def _select(flag, a, b):
+    """``a`` where ``flag`` else ``b``, leaf by leaf."""
+    return jax.tree.map(lambda x, y: jnp.where(flag, x, y), a, b)
+
+
+def _finite(tree):
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)
+                              if jnp.issubdtype(x.dtype, jnp.floating)]))
+
+
+class SkateboardEnv:
+    """Go1 on a skateboard in MJX (see module docstring). ``config``: EnvConfig."""
+
+    def __init__(self, config: EnvConfig = EnvConfig(), weights: RewardWeights = RewardWeights()):
+        self.config = config
+        self.weights = weights
+        self.mj_model = load_scene(config)
+        self.model = mjx.put_model(self.mj_model)
+        self.idx = SceneIndex.build(self.mj_model)
+        self.obs_spec = ObsSpec(history=config.history_len, frame=FRAME_SIZE, critic=CRITIC_SIZE,
+                                dynamics=CLEAN_FRAME_SIZE, contacts=len(robot.FREE_FEET),
+                                action=robot.NUM_JOINTS)
+        poses = [mjx.put_data(self.mj_model, keyframe_data(self.mj_model, k)) for k in RESET_KEYS]
+        self._poses = jax.tree.map(lambda *x: jnp.stack(x), *poses)
+        self._push_steps = max(1, int(round(config.push_interval_s / config.control_dt)))
+        self._cmd_steps = max(1, int(round(config.cmd_resample_s / config.control_dt)))
+
+    # --- physics ---
+    def env_model(self, dr) -> mjx.Model:
+        """The mjx.Model of one env with its randomised fields (``dr``: DRParams)."""
+        m, trunk = self.model, self.idx.trunk
+        kp = robot.KP * dr.kp_scale
+        kd = robot.KD * dr.kd_scale
+        return m.replace(
+            actuator_gainprm=m.actuator_gainprm.at[:, 0].set(kp),
+            actuator_biasprm=m.actuator_biasprm.at[:, 1].set(-kp).at[:, 2].set(-kd),
+            pair_friction=m.pair_friction.at[:, :2].set(dr.friction),
+            body_mass=m.body_mass.at[trunk].add(dr.added_mass),
+            body_ipos=m.body_ipos.at[trunk].add(dr.com_offset),
+        )
+
+    def _substep(self, model, d, i, prev_target, target, dr):
+        """One physics step with the delayed joint target and the rolling-friction force."""
+        deck = self.idx.deck
+        ctrl = jnp.where(i < dr.delay_substeps, prev_target, target)
+        force = rolling_friction_force(d.xquat[deck], body_linvel(d, deck, self.idx.trunk),
+                                       dr.rolling_force, self.config.rolling_speed_threshold)
+        xfrc = d.xfrc_applied.at[deck, :3].set(force)
+        return mjx.step(model, d.replace(ctrl=ctrl, xfrc_applied=xfrc))
+
+    def physics(self, d, dr, prev_target, target):
+        """``cfg.decimation`` substeps of the per-env model (a ``lax.scan``)."""
+        model = self.env_model(dr)
+
+        def body(d, i):
+            return self._substep(model, d, i, prev_target, target, dr), None
+
+        d, _ = jax.lax.scan(body, d, jnp.arange(self.config.decimation))
+        return d
+
+    def _push(self, d, step, key):
+        """Random horizontal trunk-velocity kick every ``push_interval_s`` (domain rand.)."""
+        cfg = self.config
+        kick = jax.random.uniform(key, (2,), jnp.float32, -cfg.push_max_vel, cfg.push_max_vel)
+        now = cfg.push_robots & ((step + 1) % self._push_steps == 0)
+        v = self.idx.root_dof
+        return d.replace(qvel=d.qvel.at[v:v + 2].add(jnp.where(now, kick, 0.0)))
+
+    # --- observations ---
+    def _observe(self, sim, command, last_action, phase, contacts, dr, key, history=None):
+        """(actor history, critic, dynamics target) of a SimFrame."""
+        cfg = self.config
+        pv = phase_value(phase, command, cfg)
+        frame = actor_frame(sim, command, last_action, pv, key, cfg)
+        actor = fill_history(frame, cfg.history_len) if history is None else push_history(history, frame)
+        critic = critic_obs(sim, command, last_action, pv, contacts, dr, phase)
+        dynamics = jnp.concatenate([clean_frame(sim, pv), contacts.free_feet])
+        return actor, critic, dynamics
+
+    def _metrics(self, terms, phase, command, nan_reset, episode_length):
+        out = dict(terms)
+        out.update(phase=phase_value(phase, command, self.config), glide_indicator=phase.glide,
+                   push_indicator=phase.push, nan_reset=nan_reset, episode_length=episode_length)
+        return {k: jnp.asarray(v, jnp.float32) for k, v in out.items()}
+
+    # --- interface ---
+    def reset(self, key) -> State:
+        """A fresh episode (see module docstring)."""
+        cfg = self.config
+        k_pose, k_cmd, k_dr, k_obs, k_next = jax.random.split(key, 5)
+        glide = jax.random.uniform(k_pose) < cfg.glide_reset_fraction
+        d = jax.tree.map(lambda x: jnp.where(glide, x[0], x[1]), self._poses)
+        target = jnp.where(glide, jnp.asarray(robot.GLIDE_POSE), jnp.asarray(robot.DEFAULT_POSE))
+        command = sample_command(k_cmd, cfg)
+        period = jnp.float32(cfg.cycle_period_s)
+        phase = phase_init(period, jnp.where(glide, 0.0, period / 4), command, cfg)
+        dr = sample_dr(k_dr, cfg)
+        sim = read_frame(d, self.idx)
+        contacts = detect_contacts(sim, contacts_init(), cfg)
+        last_action = jnp.zeros(robot.NUM_JOINTS, jnp.float32)
+        actor, critic, dynamics = self._observe(sim, command, last_action, phase, contacts, dr, k_obs)
+        _, terms = compute_rewards(sim, sim, last_action, last_action, contacts, phase, command,
+                                   cfg, self.weights, cfg.control_dt)
+        zero = jnp.float32(0.0)
+        terms = jax.tree.map(jnp.zeros_like, terms)
+        info = {"truncation": zero, "terminal_critic": critic, "rng": k_next,
+                "step": jnp.int32(0), "command": command, "last_action": last_action,
+                "target": target, "phase": phase, "contacts": contacts, "dr": dr, "sim": sim}
+        return State(pipeline_state=d, obs={"actor": actor, "critic": critic, "dynamics": dynamics},
+                     reward={g: zero for g in GROUPS}, done=zero,
+                     metrics=self._metrics(terms, phase, command, zero, zero), info=info)
+
+    def step(self, state: State, action) -> State:
+        """One control step of one env; ``action`` (12,) in [-3, 3]. Auto-resets ended episodes."""
+        if action.shape != (robot.NUM_JOINTS,):
+            raise ValueError(f"action must have shape ({robot.NUM_JOINTS},) per env, got {action.shape}")
+        cfg, info = self.config, state.info
+        action = jnp.clip(action.astype(jnp.float32), -robot.ACTION_BOUND, robot.ACTION_BOUND)
+        rng, k_reset, k_push, k_cmd, k_obs = jax.random.split(info["rng"], 5)
+        fresh = self.reset(k_reset)
+        step = info["step"] + 1
+
+        target = jnp.asarray(robot.DEFAULT_POSE) + robot.ACTION_SCALE * action
+        d = self._push(state.pipeline_state, info["step"], k_push)
+        d = self.physics(d, info["dr"], info["target"], target)
+        sim = read_frame(d, self.idx)
+        bad = ~(_finite(d.qpos) & _finite(d.qvel) & _finite(sim))
+        sim = _select(bad, fresh.info["sim"], sim)
+
+        command = info["command"]
+        contacts = detect_contacts(sim, info["contacts"], cfg)
+        phase = phase_step(info["phase"], command, cfg.control_dt, cfg)
+        reward, terms = compute_rewards(sim, info["sim"], action, info["last_action"], contacts,
+                                        phase, command, cfg, self.weights, cfg.control_dt)
+        failed = check_termination(sim, cfg) | bad
+        timeout = step >= cfg.episode_steps
+        done = failed | timeout
+
+        resample = step % self._cmd_steps == 0
+        command = jnp.where(resample, sample_command(k_cmd, cfg), command)
+        actor, critic, dynamics = self._observe(sim, command, action, phase, contacts, info["dr"],
+                                                k_obs, state.obs["actor"])
+        new_info = {"truncation": (timeout & ~failed).astype(jnp.float32), "terminal_critic": critic,
+                    "rng": rng, "step": step, "command": command, "last_action": action,
+                    "target": target, "phase": phase, "contacts": contacts, "dr": info["dr"],
+                    "sim": sim}
+        carried = ("step", "command", "last_action", "target", "phase", "contacts", "dr", "sim")
+        for name in carried:
+            new_info[name] = _select(done, fresh.info[name], new_info[name])
+        obs = {"actor": jnp.where(done, fresh.obs["actor"], actor),
+               "critic": jnp.where(done, fresh.obs["critic"], critic), "dynamics": dynamics}
+        metrics = self._metrics(terms, phase, info["command"], bad.astype(jnp.float32),
+                                step.astype(jnp.float32))
+        return State(pipeline_state=_select(done, fresh.pipeline_state, d), obs=obs,
+                     reward={g: jnp.asarray(reward[g], jnp.float32) for g in GROUPS},
+                     done=done.astype(jnp.float32), metrics=metrics, info=new_info)
+
+
+def make_skateboard(**overrides) -> SkateboardEnv:
+    """``SkateboardEnv`` with ``EnvConfig`` field overrides (ConfigError on a bad key/value)."""
+    return SkateboardEnv(replace_checked(EnvConfig(), **overrides))

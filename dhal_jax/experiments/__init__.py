@@ -1,0 +1,1 @@
+"""Small self-contained experiments that exercise the learner's modules (paper appendix)."""

@@ -1,0 +1,1 @@
+"""Input/output around training: checkpoints (orbax), metrics (jsonl + TensorBoard), MCAP, video, plots."""

@@ -1,0 +1,211 @@
+"""Orbax checkpoints of a training run, and loading a trained policy for eval/play.
+
+A run directory holds ``checkpoints/<iteration>/`` with three orbax items:
+
+- ``train_state``: every non-empty leaf of the ``TrainState`` (orbax cannot store zero-size
+  arrays, e.g. empty MJX contact buffers; they are rebuilt from the target's shapes);
+- ``policy``: the learner's parameters alone (what eval/play/export need);
+- ``meta``: JSON with the resolved training config, the iteration, env steps and the layout
+  (path, shape, dtype of every train-state leaf) used to reject a mismatching restore with
+  one clear line.
+
+Orbax writes each checkpoint into a temporary folder and renames it when complete, so a run
+killed mid-save leaves the previous checkpoint intact. Usage::
+
+    ckpt = Checkpointer(run_dir / "checkpoints", keep=3)
+    ckpt.save(step, train_state, train_state.learner.params.network, {"config": cfg_dict})
+    state, meta = ckpt.restore(abstract_state)          # latest step
+    policy = load_policy("runs/paper-...")               # params, LearnerConfig, env config
+"""
+
+import contextlib
+import sys
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import orbax.checkpoint as ocp
+
+from dhal_jax.envs.types import ObsSpec
+from dhal_jax.learner import Params
+
+ITEMS = ("train_state", "policy", "meta")
+
+
+class CheckpointError(ValueError):
+    """A missing, unreadable or mismatching checkpoint (one-line message)."""
+
+
+def layout(tree) -> list:
+    """``[[path, shape, dtype], ...]`` of every leaf of ``tree`` (arrays or ShapeDtypeStructs)."""
+    leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
+    return [[jax.tree_util.keystr(p), list(x.shape), str(jnp.dtype(x.dtype))] for p, x in leaves]
+
+
+def _leaf_name(i: int) -> str:
+    return f"leaf_{i:05d}"
+
+
+def _nonempty_leaves(tree) -> dict:
+    leaves = jax.tree.leaves(tree)
+    return {_leaf_name(i): x for i, x in enumerate(leaves) if _size(x) > 0}
+
+
+def check_layout(saved: list, wanted: list) -> None:
+    """Raise ``CheckpointError`` naming the first leaf where two layouts differ."""
+    if len(saved) != len(wanted):
+        raise CheckpointError(f"checkpoint does not match the config: it has {len(saved)} "
+                              f"state arrays, the config makes {len(wanted)}")
+    for s, w in zip(saved, wanted):
+        if list(s) != list(w):
+            raise CheckpointError(f"checkpoint does not match the config: {s[0]} is "
+                                  f"{s[2]}{s[1]} in the checkpoint, {w[2]}{w[1]} in the config")
+
+
+@contextlib.contextmanager
+def _quiet_orbax():
+    """Silence orbax's coroutine tracebacks while a failing read is turned into one line."""
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda *_: None
+    try:
+        yield
+    finally:
+        sys.unraisablehook = hook
+
+
+class Checkpointer:
+    """Saves and restores train states under ``directory`` (one sub-folder per step)."""
+
+    def __init__(self, directory, keep: int = 3, create: bool = True):
+        self.directory = Path(directory).resolve()
+        options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=create,
+                                               enable_async_checkpointing=False)
+        self._manager = ocp.CheckpointManager(self.directory, item_names=ITEMS, options=options)
+
+    def latest_step(self):
+        return self._manager.latest_step()
+
+    def all_steps(self) -> list:
+        return list(self._manager.all_steps())
+
+    def save(self, step: int, train_state, policy_params, meta: dict) -> None:
+        meta = dict(meta, step=int(step), layout=layout(train_state))
+        self._manager.save(int(step), args=ocp.args.Composite(
+            train_state=ocp.args.StandardSave(_nonempty_leaves(train_state)),
+            policy=ocp.args.StandardSave(policy_params),
+            meta=ocp.args.JsonSave(meta)))
+        self._manager.wait_until_finished()
+
+    def _step_or_latest(self, step):
+        step = self.latest_step() if step is None else step
+        if step is None:
+            raise CheckpointError(f"no checkpoint in {self.directory}")
+        if step not in self.all_steps():
+            raise CheckpointError(f"no checkpoint for step {step} in {self.directory}")
+        return step
+
+    def read_meta(self, step=None) -> dict:
+        step = self._step_or_latest(step)
+        with _quiet_orbax():
+            try:
+                return self._manager.restore(step, args=ocp.args.Composite(
+                    meta=ocp.args.JsonRestore())).meta
+            except Exception as e:  # orbax raises many kinds; the CLI wants one line
+                raise CheckpointError(f"cannot read checkpoint {self.directory / str(step)}: "
+                                      f"{_first_line(e)}") from None
+
+    def restore(self, abstract_state, step=None):
+        """Restore into the shapes/dtypes/shardings of ``abstract_state`` (ShapeDtypeStructs).
+
+        Returns ``(train_state, meta)``; raises ``CheckpointError`` on a layout mismatch.
+        """
+        step = self._step_or_latest(step)
+        meta = self.read_meta(step)
+        check_layout(meta.get("layout", []), layout(abstract_state))
+        leaves, treedef = jax.tree.flatten(abstract_state)
+        target = {_leaf_name(i): x for i, x in enumerate(leaves) if _size(x) > 0}
+        with _quiet_orbax():
+            try:
+                restored = self._manager.restore(step, args=ocp.args.Composite(
+                    train_state=ocp.args.StandardRestore(target))).train_state
+            except Exception as e:
+                raise CheckpointError(f"cannot read checkpoint {self.directory / str(step)}: "
+                                      f"{_first_line(e)}") from None
+        out = [restored[_leaf_name(i)] if _size(x) > 0 else _empty_like(x)
+               for i, x in enumerate(leaves)]
+        return jax.tree.unflatten(treedef, out), meta
+
+    def restore_policy(self, step=None):
+        """``(params, meta)`` of ``step`` (default latest): the learner parameters only."""
+        step = self._step_or_latest(step)
+        meta = self.read_meta(step)
+        with _quiet_orbax():
+            try:
+                params = self._manager.restore(step, args=ocp.args.Composite(
+                    policy=ocp.args.StandardRestore())).policy
+            except Exception as e:
+                raise CheckpointError(f"cannot read checkpoint {self.directory / str(step)}: "
+                                      f"{_first_line(e)}") from None
+        return params, meta
+
+    def close(self) -> None:
+        self._manager.close()
+
+
+def _size(x) -> int:
+    n = 1
+    for d in x.shape:
+        n *= d
+    return n
+
+
+def _empty_like(x):
+    sharding = getattr(x, "sharding", None)
+    return jax.device_put(jnp.zeros(x.shape, x.dtype), sharding) if sharding else jnp.zeros(x.shape, x.dtype)
+
+
+def _first_line(e: Exception) -> str:
+    text = str(e).strip().splitlines()
+    return f"{type(e).__name__}: {text[0] if text else ''}"
+
+
+class Policy(NamedTuple):
+    """What eval/play need to rebuild a trained policy."""
+
+    params: Any            # ``learner.Params`` (network params + obs sizes), for ``act``
+    learner_config: Any    # LearnerConfig
+    env_config: Any        # EnvConfig (or the toy env's config)
+    env_name: str          # for ``dhal_jax.envs.make``
+    iteration: int         # training iterations done at this checkpoint
+    train_config: Any      # the full TrainConfig
+
+
+def resolve_checkpoint(path) -> tuple:
+    """``(checkpoints_dir, step or None)`` for a run dir, a checkpoints dir or a step dir."""
+    path = Path(path)
+    if not path.exists():
+        raise CheckpointError(f"no such run or checkpoint: {path}")
+    if (path / "checkpoints").is_dir():
+        return path / "checkpoints", None
+    if path.name.isdigit() and (path / "meta").exists():
+        return path.parent, int(path.name)
+    if any(p.name.isdigit() for p in path.iterdir()):
+        return path, None
+    raise CheckpointError(f"no checkpoint in {path}")
+
+
+def load_policy(path, step=None) -> Policy:
+    """Load a trained policy from a run dir (latest checkpoint) or a checkpoint dir."""
+    from dhal_jax.train import config_from_dict  # train imports this module
+
+    directory, found_step = resolve_checkpoint(path)
+    ckpt = Checkpointer(directory, create=False)
+    try:
+        params, meta = ckpt.restore_policy(step if step is not None else found_step)
+    finally:
+        ckpt.close()
+    cfg = config_from_dict(meta["config"])
+    params = Params(network=params, obs_spec=ObsSpec(**meta["obs_spec"]))
+    return Policy(params=params, learner_config=cfg.learner, env_config=cfg.env,
+                  env_name=cfg.env_name, iteration=int(meta["step"]), train_config=cfg)

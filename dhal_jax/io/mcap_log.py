@@ -1,0 +1,232 @@
+"""Per-control-step rollout logs as MCAP files that Foxglove opens directly.
+
+Every channel is JSON (schema encoding ``jsonschema``, message encoding ``json``) with a
+JSON schema per channel. Poses use Foxglove's own ``foxglove.FrameTransforms`` (exact schema
+name), so the 3D panel shows the ``world -> trunk`` and ``world -> deck`` frames. The other
+channels (joint states, command, phase indicators, automaton mode, predicted vs actual next
+observation, contacts, reward groups, episode) are plain named JSON fields for the plot and
+raw-message panels. ``docs/tools.md`` lists the channels.
+
+The writer takes a mapping of numpy arrays with leading time axis ``T`` (``ROLLOUT_FIELDS``),
+as produced by ``dhal_jax.rollout.to_numpy``. Files are written to a temporary name and
+renamed, so a crash never leaves a half-written log under the final name.
+"""
+
+import contextlib
+import json
+import os
+import uuid
+from pathlib import Path
+
+import numpy as np
+from mcap.writer import Writer
+
+from dhal_jax.envs import robot
+
+#: Names of the 33 clean-frame entries (the actor frame without command and last action)
+#: followed by the 3 free-foot contacts: the automaton's dynamics target (paper Eq. 3).
+DYNAMICS_NAMES = (
+    ("roll", "pitch", "angvel_x", "angvel_y", "angvel_z", "gravity_x", "gravity_y", "gravity_z")
+    + tuple(f"dq_{j}" for j in robot.JOINT_NAMES)
+    + tuple(f"qd_{j}" for j in robot.JOINT_NAMES)
+    + ("phase",)
+    + tuple(f"contact_{leg}" for leg in robot.FREE_FEET)
+)
+REWARD_GROUPS = ("glide", "push", "sim2real")
+
+#: Required arrays (leading axis T) and their trailing shapes; ``K`` is the number of modes.
+ROLLOUT_FIELDS = {
+    "time": (),
+    "base_pos": (3,), "base_quat": (4,), "deck_pos": (3,), "deck_quat": (4,),
+    "q": (12,), "qd": (12,), "tau": (12,),
+    "command": (3,), "phase": (), "glide_indicator": (), "push_indicator": (),
+    "mode": (), "mode_probs": ("K",),
+    "predicted_dynamics": (len(DYNAMICS_NAMES),), "actual_dynamics": (len(DYNAMICS_NAMES),),
+    "foot_board_contact": (4,), "foot_ground_contact": (4,), "wheel_contact": (4,),
+    "reward": (3,), "done": (),
+}
+
+_NUM = {"type": "number"}
+_TIME = {"type": "object", "title": "time",
+         "properties": {"sec": {"type": "integer", "minimum": 0},
+                        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}},
+         "required": ["sec", "nsec"]}
+
+
+def _obj(properties: dict, title: str = "", description: str = "") -> dict:
+    out = {"type": "object", "properties": properties, "required": list(properties)}
+    if title:
+        out["title"] = title
+    if description:
+        out["description"] = description
+    return out
+
+
+def _named(names, item) -> dict:
+    return _obj({n: item for n in names})
+
+
+def _num_array(length: int | None = None) -> dict:
+    out = {"type": "array", "items": _NUM}
+    if length is not None:
+        out.update(minItems=length, maxItems=length)
+    return out
+
+
+_VEC3 = _obj({"x": _NUM, "y": _NUM, "z": _NUM}, "foxglove.Vector3")
+_QUAT = _obj({"x": _NUM, "y": _NUM, "z": _NUM, "w": _NUM}, "foxglove.Quaternion")
+_TRANSFORM = _obj({"timestamp": _TIME, "parent_frame_id": {"type": "string"},
+                   "child_frame_id": {"type": "string"}, "translation": _VEC3, "rotation": _QUAT},
+                  "foxglove.FrameTransform")
+_STRINGS = {"type": "array", "items": {"type": "string"}}
+
+
+def channel_schemas(num_modes: int) -> dict:
+    """``{topic: (schema name, JSON schema)}`` of every channel the rollout log writes."""
+    bool_map = {"type": "boolean"}
+    return {
+        "/tf": ("foxglove.FrameTransforms",
+                _obj({"transforms": {"type": "array", "items": _TRANSFORM}},
+                     "foxglove.FrameTransforms", "world->trunk and world->deck poses")),
+        "/joint_states": ("dhal.JointState", _obj(
+            {"timestamp": _TIME, "name": _STRINGS, "position": _num_array(12),
+             "velocity": _num_array(12), "effort": _num_array(12)},
+            "dhal.JointState", "Go1 joints (rad, rad/s, N m), FR FL RR RL x hip thigh calf")),
+        "/command": ("dhal.Command", _obj({"vx": _NUM, "vy": _NUM, "yaw_rate": _NUM},
+                                          "dhal.Command", "velocity command (m/s, rad/s)")),
+        "/phase": ("dhal.Phase", _obj({"phase": _NUM, "glide_indicator": _NUM,
+                                       "push_indicator": _NUM},
+                                      "dhal.Phase", "phase signal and indicators (Table II)")),
+        "/automaton/mode": ("dhal.Mode", _obj(
+            {"mode": {"type": "integer", "minimum": 0, "maximum": num_modes - 1},
+             "probabilities": _num_array(num_modes)},
+            "dhal.Mode", "mode chosen by the hybrid automaton and its softmax probabilities")),
+        "/automaton/dynamics": ("dhal.DynamicsPrediction", _obj(
+            {"predicted": _named(DYNAMICS_NAMES, _NUM), "actual": _named(DYNAMICS_NAMES, _NUM),
+             "error_norm": _NUM},
+            "dhal.DynamicsPrediction",
+            "decoder output of the selected mode vs the next clean frame and free-foot contacts")),
+        "/contacts": ("dhal.Contacts", _obj(
+            {"feet_on_board": _named(robot.LEGS, bool_map),
+             "feet_on_ground": _named(robot.LEGS, bool_map),
+             "wheels_on_ground": _named(robot.WHEEL_GEOMS, bool_map),
+             "num_feet_on_board": {"type": "integer", "minimum": 0, "maximum": 4}},
+            "dhal.Contacts", "foot-deck, foot-ground and wheel-ground contacts")),
+        "/reward": ("dhal.RewardGroups", _obj(
+            {g: _NUM for g in REWARD_GROUPS + ("total",)},
+            "dhal.RewardGroups", "per-step reward group totals (glide, push, sim2real critics)")),
+        "/episode": ("dhal.Episode", _obj({"step": {"type": "integer", "minimum": 0},
+                                           "done": bool_map},
+                                          "dhal.Episode", "control step index and episode end")),
+    }
+
+
+def check_rollout_fields(steps: dict) -> int:
+    """Validate the arrays of a rollout; returns ``T``. Raises ``ValueError`` naming a problem."""
+    missing = [k for k in ROLLOUT_FIELDS if k not in steps]
+    if missing:
+        raise ValueError(f"rollout lacks field(s) {', '.join(missing)}")
+    length = np.shape(steps["time"])[0]
+    num_modes = np.shape(steps["mode_probs"])[-1]
+    for name, trailing in ROLLOUT_FIELDS.items():
+        want = (length,) + tuple(num_modes if d == "K" else d for d in trailing)
+        if np.shape(steps[name]) != want:
+            raise ValueError(f"rollout field {name!r} has shape {np.shape(steps[name])}, want {want}")
+    return length
+
+
+def _time(ns: int) -> dict:
+    return {"sec": int(ns // 1_000_000_000), "nsec": int(ns % 1_000_000_000)}
+
+
+def _xyz(v) -> dict:
+    return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2])}
+
+
+def _xyzw(wxyz) -> dict:
+    return {"x": float(wxyz[1]), "y": float(wxyz[2]), "z": float(wxyz[3]), "w": float(wxyz[0])}
+
+
+def _floats(v) -> list:
+    return [float(x) for x in v]
+
+
+def step_messages(steps: dict, t: int, stamp_ns: int) -> dict:
+    """``{topic: message dict}`` for control step ``t`` of a rollout."""
+    stamp = _time(stamp_ns)
+    pred = steps["predicted_dynamics"][t]
+    act = steps["actual_dynamics"][t]
+    board = steps["foot_board_contact"][t] > 0.5
+    reward = steps["reward"][t]
+    return {
+        "/tf": {"transforms": [
+            {"timestamp": stamp, "parent_frame_id": "world", "child_frame_id": child,
+             "translation": _xyz(steps[f"{key}_pos"][t]), "rotation": _xyzw(steps[f"{key}_quat"][t])}
+            for child, key in (("trunk", "base"), ("deck", "deck"))]},
+        "/joint_states": {"timestamp": stamp, "name": list(robot.JOINT_NAMES),
+                          "position": _floats(steps["q"][t]), "velocity": _floats(steps["qd"][t]),
+                          "effort": _floats(steps["tau"][t])},
+        "/command": dict(zip(("vx", "vy", "yaw_rate"), _floats(steps["command"][t]))),
+        "/phase": {"phase": float(steps["phase"][t]),
+                   "glide_indicator": float(steps["glide_indicator"][t]),
+                   "push_indicator": float(steps["push_indicator"][t])},
+        "/automaton/mode": {"mode": int(steps["mode"][t]),
+                            "probabilities": _floats(steps["mode_probs"][t])},
+        "/automaton/dynamics": {"predicted": dict(zip(DYNAMICS_NAMES, _floats(pred))),
+                                "actual": dict(zip(DYNAMICS_NAMES, _floats(act))),
+                                "error_norm": float(np.linalg.norm(pred - act))},
+        "/contacts": {"feet_on_board": {leg: bool(c) for leg, c in zip(robot.LEGS, board)},
+                      "feet_on_ground": {leg: bool(c > 0.5) for leg, c in
+                                         zip(robot.LEGS, steps["foot_ground_contact"][t])},
+                      "wheels_on_ground": {w: bool(c > 0.5) for w, c in
+                                           zip(robot.WHEEL_GEOMS, steps["wheel_contact"][t])},
+                      "num_feet_on_board": int(board.sum())},
+        "/reward": {**dict(zip(REWARD_GROUPS, _floats(reward))), "total": float(np.sum(reward))},
+        "/episode": {"step": t, "done": bool(steps["done"][t] > 0.5)},
+    }
+
+
+@contextlib.contextmanager
+def atomic_path(path):
+    """Yield a temporary path beside ``path`` (same suffix); rename it to ``path`` on success.
+
+    On an exception the temporary file is removed and ``path`` is left untouched.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp{path.suffix}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def write_rollout_mcap(path, steps: dict, start_ns: int = 0) -> Path:
+    """Write a rollout (``ROLLOUT_FIELDS`` arrays) as an MCAP log at ``path``; returns the path.
+
+    Log and publish times are ``start_ns + time * 1e9`` (simulation time since the start).
+    """
+    length = check_rollout_fields(steps)
+    steps = {k: np.asarray(v) for k, v in steps.items()}
+    schemas = channel_schemas(int(steps["mode_probs"].shape[-1]))
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as stream:
+            writer = Writer(stream)
+            writer.start(profile="", library="dhal_jax")
+            channels = {}
+            for topic, (name, schema) in schemas.items():
+                sid = writer.register_schema(name=name, encoding="jsonschema",
+                                             data=json.dumps(schema).encode())
+                channels[topic] = writer.register_channel(topic=topic, message_encoding="json",
+                                                          schema_id=sid)
+            for t in range(length):
+                stamp = start_ns + int(round(float(steps["time"][t]) * 1e9))
+                for topic, message in step_messages(steps, t, stamp).items():
+                    writer.add_message(channels[topic], log_time=stamp, publish_time=stamp,
+                                       data=json.dumps(message).encode(), sequence=t)
+            writer.finish()
+            stream.flush()
+            os.fsync(stream.fileno())
+    return Path(path)

@@ -1,0 +1,128 @@
+"""Training metrics: one JSON line per iteration, TensorBoard scalars, a live progress line.
+
+``MetricsLogger(run_dir)`` appends to ``run_dir/metrics.jsonl`` and writes TensorBoard
+events under ``run_dir/tb/`` (tensorboardX). On resume from iteration ``s`` it first drops
+records of iterations >= ``s`` (left by the killed run after its last checkpoint) from both.
+``progress_line`` formats the one-line status the trainer prints after every chunk.
+"""
+
+import json
+import math
+import sys
+from pathlib import Path
+
+GROUPS = ("glide", "push", "sim2real")
+
+
+def _truncate_jsonl(path: Path, start_iteration: int) -> None:
+    if not path.exists():
+        return
+    kept = []
+    for line in path.read_text().splitlines():
+        try:
+            if json.loads(line)["iteration"] < start_iteration:
+                kept.append(line)
+        except (json.JSONDecodeError, KeyError, TypeError):
+            continue  # a line cut short by a kill
+    path.write_text("".join(k + "\n" for k in kept))
+
+
+def format_duration(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "?"
+    seconds = int(round(seconds))
+    h, rem = divmod(seconds, 3600)
+    m, s = divmod(rem, 60)
+    return f"{h}h{m:02d}m" if h else f"{m}m{s:02d}s"
+
+
+def format_count(n: float) -> str:
+    for unit, scale in (("G", 1e9), ("M", 1e6), ("k", 1e3)):
+        if abs(n) >= scale:
+            return f"{n / scale:.1f}{unit}"
+    return f"{n:.0f}"
+
+
+def progress_line(iteration: int, total: int, env_steps: int, steps_per_s: float,
+                  rewards: dict, episode_length, eta_s: float) -> str:
+    """``it 120/5000 | 2.9M steps | 31.2k steps/s | r glide .. push .. sim2real .. | ...``."""
+    r = " ".join(f"{g} {rewards[g]:.4f}" for g in GROUPS if g in rewards)
+    ep = f"{episode_length:.0f}" if episode_length is not None else "-"
+    return (f"it {iteration}/{total} | {format_count(env_steps)} steps | "
+            f"{format_count(steps_per_s)} steps/s | reward/step {r} | ep len {ep} | "
+            f"ETA {format_duration(eta_s)}")
+
+
+class MetricsLogger:
+    """Writes per-iteration records (dicts with an ``iteration`` key) to jsonl + TensorBoard."""
+
+    def __init__(self, run_dir, start_iteration: int = 0, tensorboard: bool = True,
+                 stream=sys.stdout):
+        run_dir = Path(run_dir)
+        self.path = run_dir / "metrics.jsonl"
+        _truncate_jsonl(self.path, start_iteration)
+        self._file = self.path.open("a")
+        self._tb = None
+        if tensorboard:
+            from tensorboardX import SummaryWriter
+            self._tb = SummaryWriter(str(run_dir / "tb"), purge_step=start_iteration or None)
+        self.stream = stream
+        self._live = hasattr(stream, "isatty") and stream.isatty()
+
+    def write(self, records: list) -> None:
+        for rec in records:
+            self._file.write(json.dumps(rec) + "\n")
+            if self._tb is not None:
+                step = rec["iteration"]
+                for key, value in rec.items():
+                    if key != "iteration" and isinstance(value, (int, float)):
+                        self._tb.add_scalar(key, value, step)
+        self._file.flush()
+        if self._tb is not None:
+            self._tb.flush()
+
+    def progress(self, line: str) -> None:
+        """Print ``line``; redrawn in place on a terminal, one line per chunk otherwise."""
+        if self._live:
+            self.stream.write("\r\033[K" + line)
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def message(self, text: str) -> None:
+        if self._live:
+            self.stream.write("\n")
+        self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self._live:
+            self.stream.write("\n")
+        self._file.close()
+        if self._tb is not None:
+            self._tb.close()
+
+
+class RateMeter:
+    """Seconds per iteration for the ETA; the first chunk (which compiles) counts only until
+    a second one has been timed."""
+
+    def __init__(self):
+        self._first = None
+        self._seconds = 0.0
+        self._iterations = 0
+
+    def update(self, seconds: float, iterations: int) -> None:
+        if self._first is None:
+            self._first = seconds / iterations
+        else:
+            self._seconds += seconds
+            self._iterations += iterations
+
+    def seconds_per_iteration(self) -> float:
+        if self._iterations:
+            return self._seconds / self._iterations
+        return self._first if self._first is not None else math.nan
+
+    def eta(self, remaining: int) -> float:
+        return remaining * self.seconds_per_iteration()

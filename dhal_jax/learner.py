@@ -1,0 +1,430 @@
+"""The DHAL learner: config, state, acting and the PPO + dynamics update (paper Sec. IV, app. A).
+
+API (docs/architecture.md, "Learner interface"):
+    ls = init_learner(key, obs_spec, cfg)
+    action, info = act(ls.params, obs, key, cfg, deterministic=False)
+    v = values(ls.params, critic_obs, cfg)
+    ls, metrics = update(ls, batch, key, cfg, axis_name=None)
+
+Gradient routing (appendix C): two losses, two optimisers over overlapping parameter groups.
+- PPO loss (surrogate + clipped value losses - entropy) -> actor, critics, encoders; Adam with
+  the adaptive learning rate ``ls.lr`` (rsl_rl style, set per minibatch from the KL).
+- Dynamics loss (MSE + 0.8 BCE + beta KL + c H(p), eqs. 8-9) -> selector, encoders, decoders;
+  Adam with the fixed ``cfg.dynamics_lr``.
+Both gradients are taken at the same parameters in every minibatch, each clipped to
+``max_grad_norm``, and the encoders receive the sum of both updates. The actor reads the
+mode one-hot under stop_gradient, so the PPO loss never reaches the selector.
+
+Single-critic variants (Fig. 5): ``critic="single"`` learns one value of the plain sum of the
+three reward groups (wo-transfer), ``"single_transfer"`` of 0.35 glide + 0.4 push + 0.25
+sim2real (appendix "Single-Critic Reward" table). ``values`` then returns that value in
+column 0 and zeros in columns 1-2, so the rollout's (T, N, 3) shapes stay the same.
+"""
+
+import dataclasses
+from typing import Optional
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from dhal_jax.config_utils import check, replace_checked
+from dhal_jax.envs.types import ObsSpec
+from dhal_jax.models.automaton import greedy_mode, mode_entropy, sample_mode, select_mode
+from dhal_jax.models.networks import DHALNetwork
+from dhal_jax.models.vae import conv_output_length, gaussian_kl, reconstruction_terms, reparameterise
+from dhal_jax.ppo import losses
+from dhal_jax.ppo.gae import gae
+
+REWARD_GROUPS = ("glide", "push", "sim2real")
+POLICIES = ("beta", "gaussian")
+CRITICS = ("multi", "single", "single_transfer")
+ACTOR_INPUTS = ("dhal", "privileged")
+LR_SCHEDULES = ("adaptive", "fixed")
+#: Parameter groups each optimiser updates (top-level keys of the network params).
+PPO_GROUPS = ("actor", "critics", "encoders")
+DYNAMICS_GROUPS = ("selector", "encoders", "decoders")
+
+
+@dataclasses.dataclass(frozen=True)
+class LearnerConfig:
+    # --- automaton and beta-VAEs (Sec. IV-A, appendix table) ---
+    num_modes: int = 3                      # K; 1 = single-dynamics baseline (Fig. 7)
+    selector_hidden: tuple = (256, 64, 32)
+    gumbel_tau: Optional[float] = None      # None: straight-through categorical; else Gumbel-softmax
+    latent_dim: int = 20
+    encoder_frame_features: int = 30
+    encoder_channels: tuple = (20, 10)
+    encoder_kernels: tuple = (6, 4)
+    encoder_strides: tuple = (2, 2)
+    encoder_hidden: int = 64
+    decoder_hidden: tuple = (64, 128, 256)
+    vae_beta: float = 1e-2                  # paper table; reference code 0.9
+    contact_coef: float = 0.8
+    mode_entropy_coef: float = 0.01         # H(p) is minimised
+    dynamics_lr: float = 1e-3
+    # --- actor and critics ---
+    actor_hidden: tuple = (512, 256, 128)
+    critic_hidden: tuple = (512, 256, 128)
+    policy: str = "beta"                    # "gaussian": the biased baseline (Ours-wo-Beta)
+    action_bound: float = 3.0               # h: actions in [-h, h]
+    init_log_std: float = 0.0               # Gaussian only
+    critic: str = "multi"                   # "single" (wo-transfer), "single_transfer"
+    actor_input: str = "dhal"               # "privileged": PPO-oracle-beta
+    # --- PPO (appendix A, table) ---
+    gamma: float = 0.99
+    lam: float = 0.9
+    advantage_weights: tuple = (0.35, 0.4, 0.25)   # glide, push, sim2real
+    clip_param: float = 0.2
+    value_coef: float = 1.0
+    entropy_coef: float = 0.01
+    learning_rate: float = 2e-4
+    lr_schedule: str = "adaptive"
+    desired_kl: float = 0.01
+    lr_factor: float = 1.5
+    lr_min: float = 1e-5
+    lr_max: float = 1e-2
+    max_grad_norm: float = 1.0
+    num_epochs: int = 5
+    num_minibatches: int = 4
+    adv_eps: float = 1e-8
+
+    def __post_init__(self):
+        check(self.num_modes >= 1, f"num_modes must be >= 1, got {self.num_modes}")
+        check(self.gumbel_tau is None or self.gumbel_tau > 0, f"gumbel_tau must be > 0 or None, got {self.gumbel_tau}")
+        check(self.latent_dim >= 1, f"latent_dim must be >= 1, got {self.latent_dim}")
+        check(len(self.encoder_channels) == len(self.encoder_kernels) == len(self.encoder_strides),
+              "encoder_channels, encoder_kernels and encoder_strides must have the same length")
+        for name in ("selector_hidden", "decoder_hidden", "actor_hidden", "critic_hidden",
+                     "encoder_channels", "encoder_kernels", "encoder_strides"):
+            check(all(int(v) >= 1 for v in getattr(self, name)), f"{name} entries must be >= 1")
+        check(self.vae_beta >= 0, f"vae_beta must be >= 0, got {self.vae_beta}")
+        check(self.contact_coef >= 0, f"contact_coef must be >= 0, got {self.contact_coef}")
+        check(self.dynamics_lr > 0, f"dynamics_lr must be > 0, got {self.dynamics_lr}")
+        check(self.policy in POLICIES, f"unknown policy {self.policy!r}; choose one of {', '.join(POLICIES)}")
+        check(self.action_bound > 0, f"action_bound must be > 0, got {self.action_bound}")
+        check(self.critic in CRITICS, f"unknown critic {self.critic!r}; choose one of {', '.join(CRITICS)}")
+        check(self.actor_input in ACTOR_INPUTS,
+              f"unknown actor_input {self.actor_input!r}; choose one of {', '.join(ACTOR_INPUTS)}")
+        check(0 < self.gamma <= 1, f"gamma must be in (0, 1], got {self.gamma}")
+        check(0 <= self.lam <= 1, f"lam must be in [0, 1], got {self.lam}")
+        check(len(self.advantage_weights) == len(REWARD_GROUPS),
+              f"advantage_weights needs {len(REWARD_GROUPS)} entries (glide, push, sim2real)")
+        check(self.clip_param > 0, f"clip_param must be > 0, got {self.clip_param}")
+        check(self.learning_rate > 0, f"learning_rate must be > 0, got {self.learning_rate}")
+        check(self.lr_schedule in LR_SCHEDULES,
+              f"unknown lr_schedule {self.lr_schedule!r}; choose one of {', '.join(LR_SCHEDULES)}")
+        check(0 < self.lr_min <= self.lr_max, f"need 0 < lr_min <= lr_max, got {self.lr_min}, {self.lr_max}")
+        check(self.desired_kl > 0, f"desired_kl must be > 0, got {self.desired_kl}")
+        check(self.lr_factor > 1, f"lr_factor must be > 1, got {self.lr_factor}")
+        check(self.max_grad_norm > 0, f"max_grad_norm must be > 0, got {self.max_grad_norm}")
+        check(self.num_epochs >= 1, f"num_epochs must be >= 1, got {self.num_epochs}")
+        check(self.num_minibatches >= 1, f"num_minibatches must be >= 1, got {self.num_minibatches}")
+
+    @property
+    def num_critics(self) -> int:
+        return len(REWARD_GROUPS) if self.critic == "multi" else 1
+
+    @property
+    def critic_names(self) -> tuple:
+        return REWARD_GROUPS if self.critic == "multi" else (self.critic,)
+
+
+#: Small networks for CPU tests and smoke runs (same structure as the paper's).
+SMALL_NETWORKS = dict(selector_hidden=(16,), encoder_frame_features=8, encoder_channels=(4, 4),
+                      encoder_hidden=16, latent_dim=4, decoder_hidden=(16,), actor_hidden=(32,),
+                      critic_hidden=(32,))
+
+
+def small_config(**overrides) -> LearnerConfig:
+    """``LearnerConfig`` with ``SMALL_NETWORKS`` sizes (``overrides`` win)."""
+    return replace_checked(LearnerConfig(**SMALL_NETWORKS), **overrides)
+
+
+@struct.dataclass
+class Params:
+    """Network parameters (``DHALNetwork`` params dict) and the obs sizes they were built for."""
+
+    network: dict
+    obs_spec: ObsSpec = struct.field(pytree_node=False)
+
+
+@struct.dataclass
+class LearnerState:
+    params: Params
+    opt_state: dict          # {"ppo": ..., "dynamics": ...}
+    lr: jax.Array            # adaptive PPO learning rate (scalar)
+    step: jax.Array          # number of updates done (int32)
+
+
+@struct.dataclass
+class Transition:
+    """A rollout, leading dims (T, N) (``last_value``: (N, 3)).
+
+    obs: {"actor": (T, N, H, F), "critic": (T, N, C)}; action: what the policy sampled
+    (``info["raw_action"]`` of ``act``: equal to the env action for Beta, the unclipped sample
+    for Gaussian); log_prob: (T, N); value, reward, bootstrap_value: (T, N, 3); done,
+    truncation: (T, N); next_dynamics: (T, N, dynamics + contacts).
+    mode (optional): (T, N) int, ``info["mode"]`` of ``act``; the actor latent in the update
+    uses it (as at rollout); when None the update uses the automaton's argmax mode.
+    """
+
+    obs: dict
+    action: jax.Array
+    log_prob: jax.Array
+    value: jax.Array
+    reward: jax.Array
+    done: jax.Array
+    truncation: jax.Array
+    next_dynamics: jax.Array
+    bootstrap_value: jax.Array
+    last_value: jax.Array
+    mode: Optional[jax.Array] = None
+
+
+def network(params: Params, cfg: LearnerConfig) -> DHALNetwork:
+    return DHALNetwork(params.obs_spec, cfg)
+
+
+def _apply(params: Params, cfg: LearnerConfig, method: str, *args):
+    net = network(params, cfg)
+    return net.apply({"params": params.network}, *args, method=getattr(DHALNetwork, method))
+
+
+def _ppo_tx(cfg: LearnerConfig):
+    return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.scale_by_adam())
+
+
+def _dynamics_tx(cfg: LearnerConfig):
+    return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.dynamics_lr))
+
+
+def _groups(tree: dict, names) -> dict:
+    return {k: tree[k] for k in names}
+
+
+def check_obs_spec(obs_spec: ObsSpec, cfg: LearnerConfig) -> None:
+    """Raise ValueError when the env's sizes do not fit the learner."""
+    length = conv_output_length(obs_spec.history, cfg.encoder_kernels, cfg.encoder_strides)
+    if length < 1:
+        raise ValueError(f"history {obs_spec.history} is too short for encoder kernels "
+                         f"{cfg.encoder_kernels} / strides {cfg.encoder_strides}")
+    if obs_spec.critic < 1:
+        raise ValueError(f"obs_spec.critic must be >= 1, got {obs_spec.critic}")
+    if obs_spec.action < 1 or obs_spec.frame < 1 or obs_spec.dynamics < 1:
+        raise ValueError(f"obs_spec sizes must be >= 1, got {obs_spec}")
+
+
+def init_learner(key: jax.Array, obs_spec: ObsSpec, cfg: LearnerConfig) -> LearnerState:
+    """Initialise networks and both optimisers for an env with ``obs_spec``."""
+    check_obs_spec(obs_spec, cfg)
+    history = jnp.zeros((1, obs_spec.history, obs_spec.frame), jnp.float32)
+    critic = jnp.zeros((1, obs_spec.critic), jnp.float32)
+    variables = DHALNetwork(obs_spec, cfg).init(key, history, critic)
+    params = Params(network=variables["params"], obs_spec=obs_spec)
+    opt_state = {
+        "ppo": _ppo_tx(cfg).init(_groups(params.network, PPO_GROUPS)),
+        "dynamics": _dynamics_tx(cfg).init(_groups(params.network, DYNAMICS_GROUPS)),
+    }
+    return LearnerState(params, opt_state, jnp.asarray(cfg.learning_rate, jnp.float32),
+                        jnp.zeros((), jnp.int32))
+
+
+def _pad_values(v: jax.Array) -> jax.Array:
+    """(..., G) -> (..., 3): single-critic value in column 0, zeros elsewhere."""
+    pad = len(REWARD_GROUPS) - v.shape[-1]
+    return jnp.concatenate([v, jnp.zeros(v.shape[:-1] + (pad,), v.dtype)], axis=-1) if pad else v
+
+
+def values(params: Params, critic_obs: jax.Array, cfg: LearnerConfig) -> jax.Array:
+    """Critic values (..., 3): glide, push, sim2real (single critics: column 0, zeros)."""
+    return _pad_values(_apply(params, cfg, "value", critic_obs))
+
+
+def act(params: Params, obs: dict, key: jax.Array, cfg: LearnerConfig, deterministic: bool = False):
+    """Mode, latent and action for ``obs`` (any leading batch dims).
+
+    Stochastic: mode ~ Categorical(p), action ~ policy. Deterministic (deployment): argmax p
+    and the distribution's mean (Beta mean; Gaussian mean, clipped).
+    Returns (action in [-h, h], info) with info: log_prob, values (..., 3), mode (int),
+    mode_probs (..., K), latent (..., latent_dim), raw_action (what PPO's log-prob is of).
+    """
+    history, critic = obs["actor"], obs["critic"]
+    mode_key, action_key = jax.random.split(key)
+    logits = _apply(params, cfg, "mode_logits", history)
+    onehot = greedy_mode(logits) if deterministic else sample_mode(logits, mode_key)
+    onehot = jax.lax.stop_gradient(onehot)
+    mu, _ = _apply(params, cfg, "encode", history)
+    dist = _apply(params, cfg, "policy", history, critic, onehot)
+    raw = dist.deterministic() if deterministic else dist.sample(action_key)
+    info = {
+        "log_prob": dist.log_prob(raw),
+        "values": values(params, critic, cfg),
+        "mode": jnp.argmax(onehot, axis=-1).astype(jnp.int32),
+        "mode_probs": jax.nn.softmax(logits, axis=-1),
+        "latent": select_mode(onehot, mu),
+        "raw_action": raw,
+    }
+    return dist.env_action(raw), info
+
+
+def predict_dynamics(params: Params, history: jax.Array, cfg: LearnerConfig):
+    """Deterministic dynamics prediction (Fig. 4): argmax mode, VAE mean latent.
+
+    Returns (next clean frame (..., dynamics), contact probabilities (..., contacts), mode (...)).
+    """
+    logits = _apply(params, cfg, "mode_logits", history)
+    onehot = greedy_mode(logits)
+    mu, _ = _apply(params, cfg, "encode", history)
+    frame_k, contact_k = _apply(params, cfg, "decode", mu)
+    frame, contact = select_mode(onehot, frame_k), select_mode(onehot, contact_k)
+    return frame, jax.nn.sigmoid(contact), jnp.argmax(logits, axis=-1).astype(jnp.int32)
+
+
+def merge_rewards(reward: jax.Array, cfg: LearnerConfig) -> jax.Array:
+    """(..., 3) reward groups -> (..., G) as the critics see them."""
+    if cfg.critic == "multi":
+        return reward
+    weights = jnp.ones(3) if cfg.critic == "single" else jnp.asarray(cfg.advantage_weights)
+    return jnp.sum(reward * weights.astype(reward.dtype), axis=-1, keepdims=True)
+
+
+def advantage_weights(cfg: LearnerConfig) -> tuple:
+    return tuple(cfg.advantage_weights) if cfg.critic == "multi" else (1.0,)
+
+
+@struct.dataclass
+class Minibatch:
+    """Flat samples for the losses (leading dim M)."""
+
+    obs: dict
+    action: jax.Array
+    log_prob: jax.Array
+    value: jax.Array        # (M, G) rollout values
+    returns: jax.Array      # (M, G)
+    advantage: jax.Array    # (M,) normalised, weighted
+    next_dynamics: jax.Array
+    mode: jax.Array         # (M,) int
+
+
+def ppo_loss(params: Params, mb: Minibatch, cfg: LearnerConfig):
+    """Surrogate + value_coef x sum of clipped value losses - entropy_coef x entropy (eq. 19)."""
+    history, critic = mb.obs["actor"], mb.obs["critic"]
+    onehot = jax.nn.one_hot(mb.mode, cfg.num_modes)
+    dist = _apply(params, cfg, "policy", history, critic, onehot)
+    log_prob = dist.log_prob(mb.action)
+    surrogate, clip_fraction = losses.clipped_surrogate(log_prob, mb.log_prob, mb.advantage, cfg.clip_param)
+    value_losses = losses.clipped_value_loss(_apply(params, cfg, "value", critic), mb.value, mb.returns,
+                                             cfg.clip_param)
+    entropy = jnp.mean(dist.entropy())
+    loss = surrogate + cfg.value_coef * jnp.sum(value_losses) - cfg.entropy_coef * entropy
+    metrics = {"policy_loss": surrogate, "entropy": entropy, "clip_fraction": clip_fraction,
+               "approx_kl": losses.approx_kl(log_prob, mb.log_prob)}
+    for name, v in zip(cfg.critic_names, value_losses):
+        metrics[f"value_loss/{name}"] = v
+    return loss, metrics
+
+
+def dynamics_loss(params: Params, history: jax.Array, target: jax.Array, key: jax.Array, cfg: LearnerConfig):
+    """L_DHA = MSE + contact_coef BCE + vae_beta KL + mode_entropy_coef H(p) (eqs. 8-9).
+
+    The mode is a straight-through categorical sample, so the automaton learns which mode's
+    VAE predicts the next clean frame best.
+    """
+    mode_key, z_key = jax.random.split(key)
+    logits = _apply(params, cfg, "mode_logits", history)
+    onehot = sample_mode(logits, mode_key, cfg.gumbel_tau)
+    mu, logvar = _apply(params, cfg, "encode", history)
+    frame_k, contact_k = _apply(params, cfg, "decode", reparameterise(z_key, mu, logvar))
+    mse, bce = reconstruction_terms(select_mode(onehot, frame_k), select_mode(onehot, contact_k),
+                                    target, params.obs_spec.dynamics)
+    kl = select_mode(onehot, gaussian_kl(mu, logvar)[..., None])[..., 0]
+    entropy = mode_entropy(logits)
+    mse, bce, kl, entropy = (jnp.mean(x) for x in (mse, bce, kl, entropy))
+    loss = mse + cfg.contact_coef * bce + cfg.vae_beta * kl + cfg.mode_entropy_coef * entropy
+    usage = jnp.mean(greedy_mode(logits).reshape(-1, cfg.num_modes), axis=0)
+    metrics = {"dynamics/mse": mse, "dynamics/bce": bce, "dynamics/kl": kl, "mode_entropy": entropy}
+    for i in range(cfg.num_modes):
+        metrics[f"mode_usage/{i}"] = usage[i]
+    return loss, metrics
+
+
+def _apply_updates(network_params: dict, updates: dict) -> dict:
+    out = dict(network_params)
+    for k, u in updates.items():
+        out[k] = optax.apply_updates(out[k], u)
+    return out
+
+
+def _minibatch_step(carry, mb_and_key, cfg: LearnerConfig, axis_name: Optional[str]):
+    """One PPO step and one dynamics step from the same parameters (module docstring)."""
+    params, opt_state, lr = carry
+    mb, key = mb_and_key
+    ppo_grads, ppo_metrics = jax.grad(ppo_loss, has_aux=True)(params, mb, cfg)
+    dyn_grads, dyn_metrics = jax.grad(dynamics_loss, has_aux=True)(
+        params, mb.obs["actor"], mb.next_dynamics, key, cfg)
+    ppo_grads = losses.pmean(_groups(ppo_grads.network, PPO_GROUPS), axis_name)
+    dyn_grads = losses.pmean(_groups(dyn_grads.network, DYNAMICS_GROUPS), axis_name)
+    metrics = losses.pmean({**ppo_metrics, **dyn_metrics}, axis_name)
+    if cfg.lr_schedule == "adaptive":
+        lr = losses.adaptive_lr(lr, metrics["approx_kl"], cfg.desired_kl, cfg.lr_factor, cfg.lr_min, cfg.lr_max)
+    ppo_updates, ppo_state = _ppo_tx(cfg).update(ppo_grads, opt_state["ppo"])
+    ppo_updates = jax.tree.map(lambda u: -lr * u, ppo_updates)
+    dyn_updates, dyn_state = _dynamics_tx(cfg).update(dyn_grads, opt_state["dynamics"])
+    network_params = _apply_updates(_apply_updates(params.network, ppo_updates), dyn_updates)
+    params = params.replace(network=network_params)
+    metrics["lr"] = lr
+    return (params, {"ppo": ppo_state, "dynamics": dyn_state}, lr), metrics
+
+
+def _flatten(x: jax.Array) -> jax.Array:
+    return x.reshape((-1,) + x.shape[2:])
+
+
+def prepare_samples(params: Params, batch: Transition, cfg: LearnerConfig, axis_name: Optional[str] = None):
+    """GAE per group, normalised and weighted advantages, flattened to M = T x N samples."""
+    g = cfg.num_critics
+    adv, returns = gae(merge_rewards(batch.reward, cfg), batch.value[..., :g], batch.done, batch.truncation,
+                       batch.bootstrap_value[..., :g], batch.last_value[..., :g], cfg.gamma, cfg.lam)
+    adv = losses.normalise_advantages(adv, cfg.adv_eps, axis_name)
+    if batch.mode is None:
+        mode = jnp.argmax(_apply(params, cfg, "mode_logits", batch.obs["actor"]), axis=-1)
+    else:
+        mode = batch.mode
+    samples = Minibatch(
+        obs=batch.obs, action=batch.action, log_prob=batch.log_prob, value=batch.value[..., :g],
+        returns=returns, advantage=losses.combine_advantages(adv, advantage_weights(cfg)),
+        next_dynamics=batch.next_dynamics, mode=mode.astype(jnp.int32))
+    return jax.tree.map(_flatten, samples)
+
+
+def update(ls: LearnerState, batch: Transition, key: jax.Array, cfg: LearnerConfig,
+           axis_name: Optional[str] = None):
+    """num_epochs x num_minibatches PPO + dynamics steps on one rollout; returns (ls, metrics).
+
+    Pure and jit-able (lax.scan over epochs and minibatches, shuffled from ``key``). Metrics
+    are means over all minibatch steps, except ``lr`` (the final learning rate).
+    """
+    samples = prepare_samples(ls.params, batch, cfg, axis_name)
+    m = samples.action.shape[0]
+    if m % cfg.num_minibatches:
+        raise ValueError(f"batch size {m} (T x N) is not divisible by num_minibatches {cfg.num_minibatches}")
+    size = m // cfg.num_minibatches
+
+    def epoch(carry, epoch_key):
+        perm_key, step_key = jax.random.split(epoch_key)
+        perm = jax.random.permutation(perm_key, m)
+        mbs = jax.tree.map(lambda x: x[perm].reshape((cfg.num_minibatches, size) + x.shape[1:]), samples)
+        keys = jax.random.split(step_key, cfg.num_minibatches)
+        return jax.lax.scan(lambda c, x: _minibatch_step(c, x, cfg, axis_name), carry, (mbs, keys))
+
+    carry = (ls.params, ls.opt_state, ls.lr)
+    (params, opt_state, lr), metrics = jax.lax.scan(epoch, carry, jax.random.split(key, cfg.num_epochs))
+    metrics = jax.tree.map(jnp.mean, metrics)
+    metrics["lr"] = lr
+    return LearnerState(params, opt_state, lr, ls.step + 1), metrics
+
+
+__all__ = ["LearnerConfig", "LearnerState", "Params", "Transition", "init_learner", "act", "values",
+           "update", "ppo_loss", "dynamics_loss", "predict_dynamics", "small_config"]

@@ -1,0 +1,1 @@
+"""The learner's networks (paper Fig. 3): automaton, per-mode beta-VAEs, actor, critics."""

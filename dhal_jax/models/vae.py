@@ -1,0 +1,87 @@
+"""Per-mode dynamics beta-VAE (paper Sec. IV-A, eqs. 6-8, appendix table).
+
+Encoder (one mode): per-frame linear F -> 30, conv1d 30 -> 20 (kernel 6, stride 2),
+conv1d 20 -> 10 (kernel 4, stride 2), flatten (3 x 10 = 30 for H = 20) -> 64 -> (mu, logvar),
+latent 20; ELU after every hidden layer.
+Decoder (one mode): latent -> 64 -> 128 -> 256 (ELU; the paper table lists the same widths as
+[256, 128, 64], we take the reference's widening order) -> next clean frame (linear) and,
+from the same trunk, contact logits (a sigmoid gives the contact probabilities; no contact
+head when there are no contact targets).
+"""
+
+from typing import Sequence
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import linen as nn
+
+
+def conv_output_length(history: int, kernels: Sequence[int], strides: Sequence[int]) -> int:
+    """Time steps left after the encoder's VALID convolutions (0 or less: history too short)."""
+    length = history
+    for k, s in zip(kernels, strides):
+        length = (length - k) // s + 1 if length >= k else 0
+    return length
+
+
+class Encoder(nn.Module):
+    """f_enc^i: history (..., H, F) -> mu, logvar (..., latent)."""
+
+    frame_features: int = 30
+    channels: Sequence[int] = (20, 10)
+    kernels: Sequence[int] = (6, 4)
+    strides: Sequence[int] = (2, 2)
+    hidden: int = 64
+    latent: int = 20
+
+    @nn.compact
+    def __call__(self, history: jax.Array):
+        x = nn.elu(nn.Dense(self.frame_features)(history))
+        for c, k, s in zip(self.channels, self.kernels, self.strides):
+            x = nn.elu(nn.Conv(c, kernel_size=(k,), strides=(s,), padding="VALID")(x))
+        x = x.reshape(x.shape[:-2] + (-1,))
+        x = nn.elu(nn.Dense(self.hidden)(x))
+        return nn.Dense(self.latent, name="mu")(x), nn.Dense(self.latent, name="logvar")(x)
+
+
+class Decoder(nn.Module):
+    """f_dec^i: latent (..., L) -> next clean frame (..., D), contact logits (..., C)."""
+
+    frame_out: int
+    contacts_out: int
+    hidden: Sequence[int] = (64, 128, 256)
+
+    @nn.compact
+    def __call__(self, z: jax.Array):
+        x = z
+        for width in self.hidden:
+            x = nn.elu(nn.Dense(width)(x))
+        frame = nn.Dense(self.frame_out, name="frame")(x)
+        if self.contacts_out == 0:
+            return frame, jnp.zeros(x.shape[:-1] + (0,), x.dtype)
+        return frame, nn.Dense(self.contacts_out, name="contact")(x)
+
+
+def reparameterise(key: jax.Array, mu: jax.Array, logvar: jax.Array) -> jax.Array:
+    """z = mu + sigma * eps."""
+    return mu + jnp.exp(0.5 * logvar) * jax.random.normal(key, mu.shape, mu.dtype)
+
+
+def gaussian_kl(mu: jax.Array, logvar: jax.Array) -> jax.Array:
+    """KL(N(mu, sigma^2) || N(0, I)) summed over the latent, per sample."""
+    return 0.5 * jnp.sum(mu**2 + jnp.exp(logvar) - 1.0 - logvar, axis=-1)
+
+
+def reconstruction_terms(frame_pred, contact_logits, target, frame_dim: int):
+    """MSE of the next clean frame and BCE of the contacts (eq. 8), per sample.
+
+    ``target`` (..., frame_dim + C): next clean frame, then contacts in {0, 1}. With C = 0 the
+    BCE term is 0.
+    """
+    mse = jnp.mean((frame_pred - target[..., :frame_dim]) ** 2, axis=-1)
+    contacts = target[..., frame_dim:]
+    if contacts.shape[-1] == 0:
+        return mse, jnp.zeros_like(mse)
+    bce = jnp.mean(optax.sigmoid_binary_cross_entropy(contact_logits, contacts), axis=-1)
+    return mse, bce

@@ -1,0 +1,1 @@
+"""PPO maths for the multi-critic learner (paper appendix A): GAE, losses, adaptive lr."""

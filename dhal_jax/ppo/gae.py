@@ -1,0 +1,27 @@
+"""Generalised advantage estimation per reward group (paper appendix A, eqs. 14-15)."""
+
+import jax
+import jax.numpy as jnp
+
+
+def gae(reward, value, done, truncation, bootstrap_value, last_value, gamma: float, lam: float):
+    """Per-group GAE over a (T, N) rollout; returns (advantages, returns), both (T, N, G).
+
+    reward, value, bootstrap_value: (T, N, G); done, truncation: (T, N); last_value: (N, G).
+    A timeout is treated as non-terminal: its reward gets + gamma * V(terminal state)
+    (``bootstrap_value``), then the episode boundary cuts the recursion as for a failure,
+    which gets no bootstrap:
+        delta_t = r_t + gamma (1 - d_t) V_{t+1} - V_t,   A_t = delta_t + gamma lambda (1 - d_t) A_{t+1}.
+    """
+    reward = reward + gamma * bootstrap_value * truncation[..., None]
+    not_done = 1.0 - done[..., None]
+    next_value = jnp.concatenate([value[1:], last_value[None]], axis=0)
+    delta = reward + gamma * not_done * next_value - value
+
+    def backward(carry, x):
+        delta_t, not_done_t = x
+        adv = delta_t + gamma * lam * not_done_t * carry
+        return adv, adv
+
+    _, adv = jax.lax.scan(backward, jnp.zeros_like(last_value), (delta, not_done), reverse=True)
+    return adv, adv + value

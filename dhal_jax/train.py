@@ -1,0 +1,564 @@
+"""DHAL training: one pure function per PPO iteration, ``chunk`` of them per ``jit``.
+
+Usage::
+
+    python -m dhal_jax.train --preset paper                      # 4096 envs x 24 steps, MJX
+    python -m dhal_jax.train --preset smoke iterations=4 env.randomize=false num_envs=8
+    python -m dhal_jax.train --preset toy learner.num_modes=1 --out runs/toy-test
+    python -m dhal_jax.train --resume runs/paper-20261213-201500 iterations=6000
+    python -m dhal_jax.train --preset paper --devices 8          # data-parallel (parallel.py)
+
+``key=value`` overrides address ``TrainConfig`` fields; dotted keys reach the nested env and
+learner configs (``env.scene=slope``, ``learner.num_modes=3``). ``--out DIR`` (default
+``runs/<preset>-<UTC timestamp>``) must not exist; ``--resume DIR`` continues a run from its
+latest checkpoint with its saved config, where only iterations/chunk/checkpointing/logging
+fields (``RESUMABLE``) and ``--devices`` may change. Bad input prints one ``error: ...`` line
+and exits with status 2; a non-finite loss or reward stops the run (status 1) naming the
+iteration, keeping the last good checkpoint.
+
+A run directory holds ``config.json`` (resolved config), ``checkpoints/<iteration>/``
+(orbax, see ``io/checkpoints.py``), ``metrics.jsonl`` (one record per iteration) and
+``tb/`` (TensorBoard). Record keys: ``iteration`` (0-based), ``env_steps`` (total after it),
+``env_steps_per_s`` and ``seconds`` (host-side, per chunk), ``reward/<group>`` and
+``reward/total`` (mean per env step), every env metric (``glide/<term>``, ``push/<term>``,
+``sim2real/<term>``, ``phase``, indicators; mean per step), ``nan_reset`` (env resets after
+NaN in the iteration), ``learner/<name>`` (from ``learner.update``: ``policy_loss``,
+``value_loss/<critic>``, ``entropy``, ``approx_kl``, ``clip_fraction``, ``lr``,
+``dynamics/{mse,bce,kl}``, ``mode_entropy``, ``mode_usage/<k>``),
+``episode/count`` and, when episodes ended in the iteration, ``episode/return_<group>``,
+``episode/return`` and ``episode/length`` (means over those episodes).
+
+The iteration (Fig. 3): ``num_steps`` of ``learner.act`` + vmapped ``env.step`` in a
+``lax.scan``, then ``learner.update`` (per-critic GAE, PPO epochs, dynamics loss). All
+randomness comes from ``TrainState.key``: per env and step keys are ``fold_in``s of a global
+env index, so results do not depend on how envs are split over devices.
+"""
+
+import argparse
+import dataclasses
+import functools
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any, Optional
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from dhal_jax import learner as learner_lib
+from dhal_jax import parallel
+from dhal_jax.config_utils import ConfigError, check, parse_value, replace_checked, to_dict
+from dhal_jax.envs.types import State
+from dhal_jax.io.checkpoints import CheckpointError, Checkpointer
+from dhal_jax.io.metrics import GROUPS, MetricsLogger, RateMeter, progress_line
+
+#: Fields that may change when resuming a run (everything else must match the checkpoint).
+RESUMABLE = ("iterations", "chunk", "checkpoint_every", "keep_checkpoints", "tensorboard", "devices")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    preset: str = "toy"
+    env_name: str = "toy_hybrid"
+    num_envs: int = 16              # total over all devices
+    num_steps: int = 16             # rollout steps per iteration (paper: 24)
+    iterations: int = 20
+    chunk: int = 5                  # iterations per jitted scan (host logs between chunks)
+    checkpoint_every: int = 10      # iterations; also at the end
+    keep_checkpoints: int = 3
+    seed: int = 0
+    devices: int = 1                # data-parallel devices (the CLI defaults to all local ones)
+    tensorboard: bool = True
+    env: Any = None                 # the env's config (EnvConfig, or ToyConfig for toy envs)
+    learner: Any = None             # LearnerConfig
+
+    def __post_init__(self):
+        check(self.num_envs > 0, f"num_envs must be > 0, got {self.num_envs}")
+        check(self.num_steps > 0, f"num_steps must be > 0, got {self.num_steps}")
+        check(self.iterations >= 0, f"iterations must be >= 0, got {self.iterations}")
+        check(self.chunk >= 1, f"chunk must be >= 1, got {self.chunk}")
+        check(self.checkpoint_every >= 1, f"checkpoint_every must be >= 1, got {self.checkpoint_every}")
+        check(self.keep_checkpoints >= 1, f"keep_checkpoints must be >= 1, got {self.keep_checkpoints}")
+        check(self.devices >= 1, f"devices must be >= 1, got {self.devices}")
+        check(self.num_envs % self.devices == 0,
+              f"num_envs ({self.num_envs}) must be divisible by devices ({self.devices})")
+
+    @property
+    def steps_per_iteration(self) -> int:
+        return self.num_envs * self.num_steps
+
+
+#: Presets: TrainConfig fields plus ``env`` / ``learner`` override dicts.
+PRESETS = {
+    # Paper Sec. IV / appendix: 4096 envs x 24 steps, the paper's learner settings.
+    "paper": dict(env_name="skateboard", num_envs=4096, num_steps=24, iterations=5000,
+                  chunk=10, checkpoint_every=50, env={}, learner={}),
+    # Runs the real MJX world end to end on a 2-core CPU in a few minutes.
+    "smoke": dict(env_name="skateboard", num_envs=8, num_steps=24, iterations=2, chunk=2,
+                  checkpoint_every=2, env={}, learner={"num_minibatches": 2, "num_epochs": 2}),
+    # The toy hybrid system with a small learner (fast tests).
+    "toy": dict(env_name="toy_hybrid", num_envs=16, num_steps=16, iterations=20, chunk=5,
+                checkpoint_every=10, env={"episode_steps": 50},
+                learner=dict(num_minibatches=2, num_epochs=2, selector_hidden=(32, 16),
+                             latent_dim=4, encoder_frame_features=8, encoder_channels=(8, 4),
+                             encoder_hidden=16, decoder_hidden=(32,), actor_hidden=(64, 64),
+                             critic_hidden=(64, 64), learning_rate=1e-3)),
+}
+
+
+# --------------------------------------------------------------------------- configs
+
+
+def env_defaults(env_name: str):
+    """Default config of env ``env_name`` (``ToyConfig`` for toy envs, else ``EnvConfig``)."""
+    from dhal_jax.envs import make
+    try:
+        return make(env_name).config
+    except ConfigError:
+        raise
+    except ValueError as e:  # unknown env name
+        raise ConfigError(str(e)) from None
+
+
+def make_env(cfg: TrainConfig):
+    from dhal_jax.envs import make
+    return make(cfg.env_name, **_fields(cfg.env))
+
+
+def _fields(cfg) -> dict:
+    return {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
+
+
+def _set_path(cfg, path: list, text: str, full_key: str):
+    """Return ``cfg`` with the dotted ``path`` set from the string ``text``."""
+    names = {f.name for f in dataclasses.fields(cfg)}
+    head = path[0]
+    if head not in names:
+        raise ConfigError(f"unknown key {full_key!r}")
+    current = getattr(cfg, head)
+    if len(path) > 1:
+        if not dataclasses.is_dataclass(current):
+            raise ConfigError(f"unknown key {full_key!r}")
+        return replace_checked(cfg, **{head: _set_path(current, path[1:], text, full_key)})
+    if dataclasses.is_dataclass(current):
+        raise ConfigError(f"key {full_key!r} is a group; set one of its fields ({full_key}.NAME=...)")
+    try:
+        value = parse_value(text, current)
+    except ConfigError as e:
+        raise ConfigError(f"{full_key}: {e}") from None
+    return replace_checked(cfg, **{head: value})
+
+
+def parse_overrides(items) -> dict:
+    """``["a=1", "env.b=x"]`` -> ``{"a": "1", "env.b": "x"}``."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        check(bool(sep) and bool(key), f"expected key=value, got {item!r}")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def apply_overrides(cfg: TrainConfig, overrides: dict) -> TrainConfig:
+    for key, text in overrides.items():
+        cfg = _set_path(cfg, key.split("."), text, key)
+    return cfg
+
+
+def build_config(preset: str, overrides: Optional[dict] = None, devices: Optional[int] = None) -> TrainConfig:
+    """Resolved ``TrainConfig`` of ``preset`` with string ``overrides`` applied."""
+    check(preset in PRESETS, f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+    p = dict(PRESETS[preset])
+    overrides = dict(overrides or {})
+    env_name = overrides.pop("env_name", p.pop("env_name"))
+    env_over, learner_over = p.pop("env"), p.pop("learner")
+    env_cfg = replace_checked(env_defaults(env_name), **env_over)
+    learner_cfg = replace_checked(learner_lib.LearnerConfig(), **learner_over)
+    cfg = TrainConfig(preset=preset, env_name=env_name, env=env_cfg, learner=learner_cfg, **p)
+    if devices is not None:
+        overrides["devices"] = str(devices)
+    return apply_overrides(cfg, overrides)
+
+
+def _from_dict(default, data: dict, where: str):
+    """Rebuild a config dataclass from its ``to_dict`` form (tuples from lists, nesting)."""
+    unknown = set(data) - {f.name for f in dataclasses.fields(default)}
+    check(not unknown, f"unknown {where} key(s) in saved config: {', '.join(sorted(unknown))}")
+    values = {}
+    for f in dataclasses.fields(default):
+        if f.name not in data:
+            continue
+        current, value = getattr(default, f.name), data[f.name]
+        if dataclasses.is_dataclass(current):
+            value = _from_dict(current, value, f"{where}.{f.name}")
+        elif isinstance(current, tuple):
+            value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
+        values[f.name] = value
+    return dataclasses.replace(default, **values)
+
+
+def config_from_dict(data: dict) -> TrainConfig:
+    """Inverse of ``to_dict(TrainConfig)`` (``config.json``, checkpoint meta)."""
+    base = TrainConfig(env=env_defaults(data["env_name"]), learner=learner_lib.LearnerConfig())
+    return _from_dict(base, data, "train")
+
+
+def core_dict(cfg: TrainConfig) -> dict:
+    """The part of a config that a checkpoint must match (everything but ``RESUMABLE``)."""
+    d = to_dict(cfg)
+    for k in RESUMABLE:
+        d.pop(k)
+    return d
+
+
+# --------------------------------------------------------------------------- the iteration
+
+
+@struct.dataclass
+class TrainState:
+    learner: Any            # LearnerState
+    env_state: State        # batched (num_envs, ...)
+    key: jax.Array
+    iteration: jax.Array    # int32, iterations done
+    env_ids: jax.Array      # (num_envs,) int32 global env index (per-env keys)
+    episode_return: jax.Array  # (num_envs, 3) running return per reward group
+    episode_length: jax.Array  # (num_envs,) running episode length
+
+
+def env_keys(key, env_ids):
+    """One key per env, independent of how envs are split over devices."""
+    return jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, env_ids)
+
+
+def _strong(x):
+    """Drop weak types so the first jitted call's output matches its input (one compile)."""
+    return jnp.asarray(x, dtype=x.dtype)
+
+
+def init_train_state(cfg: TrainConfig, env) -> TrainState:
+    """Fresh learner and env batch from ``cfg.seed`` (on the default device)."""
+    k_learner, k_reset, k_train = jax.random.split(jax.random.PRNGKey(cfg.seed), 3)
+    ls = learner_lib.init_learner(k_learner, env.obs_spec, cfg.learner)
+    env_ids = jnp.arange(cfg.num_envs, dtype=jnp.int32)
+    env_state = jax.jit(jax.vmap(env.reset))(env_keys(k_reset, env_ids))
+    ts = TrainState(learner=ls, env_state=env_state, key=k_train, iteration=jnp.int32(0),
+                    env_ids=env_ids, episode_return=jnp.zeros((cfg.num_envs, len(GROUPS)), jnp.float32),
+                    episode_length=jnp.zeros((cfg.num_envs,), jnp.float32))
+    return jax.tree.map(_strong, ts)
+
+
+def _stack_groups(d: dict):
+    return jnp.stack([d[g] for g in GROUPS], axis=-1)
+
+
+def rollout_step(params, k_roll, env_ids, env, lcfg, carry, t):
+    """One control step of all (local) envs: act, step, episode bookkeeping."""
+    env_state, ep_ret, ep_len = carry
+    keys = env_keys(jax.random.fold_in(k_roll, t), env_ids)
+    obs = {"actor": env_state.obs["actor"], "critic": env_state.obs["critic"]}
+    action, info = jax.vmap(learner_lib.act, in_axes=(None, 0, 0, None))(params, obs, keys, lcfg)
+    nxt = jax.vmap(env.step)(env_state, action)
+    reward = _stack_groups(nxt.reward)
+    done = nxt.done
+    ep_ret = ep_ret + reward
+    ep_len = ep_len + 1.0
+    metrics = {f"reward/{g}": jnp.mean(nxt.reward[g]) for g in GROUPS}
+    metrics.update({k: jnp.mean(v) for k, v in nxt.metrics.items() if k not in ("nan_reset", "episode_length")})
+    sums = {"nan_reset": jnp.sum(nxt.metrics["nan_reset"]), "episode/count": jnp.sum(done),
+            "episode/length_sum": jnp.sum(ep_len * done)}
+    sums.update({f"episode/return_{g}_sum": jnp.sum(ep_ret[:, i] * done) for i, g in enumerate(GROUPS)})
+    out = dict(obs=obs, action=info["raw_action"], mode=info["mode"], log_prob=info["log_prob"],
+               value=info["values"],
+               reward=reward, done=done, truncation=nxt.info["truncation"],
+               next_dynamics=nxt.obs["dynamics"], terminal_critic=nxt.info["terminal_critic"])
+    ep_ret = ep_ret * (1.0 - done)[:, None]
+    ep_len = ep_len * (1.0 - done)
+    return (nxt, ep_ret, ep_len), (out, metrics, sums)
+
+
+def rollout(ts: TrainState, key, env, cfg: TrainConfig):
+    """``num_steps`` steps of all local envs; returns the new carry, step outputs, metrics."""
+    step = functools.partial(rollout_step, ts.learner.params, key, ts.env_ids, env, cfg.learner)
+    carry = (ts.env_state, ts.episode_return, ts.episode_length)
+    carry, (out, metrics, sums) = jax.lax.scan(step, carry, jnp.arange(cfg.num_steps))
+    metrics = {k: jnp.mean(v) for k, v in metrics.items()}
+    sums = {k: jnp.sum(v) for k, v in sums.items()}
+    return carry, out, metrics, sums
+
+
+def train_iteration(ts: TrainState, env, cfg: TrainConfig, axis_name=None):
+    """One PPO iteration: rollout, GAE + epochs + dynamics loss (``learner.update``)."""
+    key, k_roll, k_update = jax.random.split(ts.key, 3)
+    (env_state, ep_ret, ep_len), out, metrics, sums = rollout(ts, k_roll, env, cfg)
+    params, lcfg = ts.learner.params, cfg.learner
+    batch = learner_lib.Transition(
+        obs=out["obs"], action=out["action"], log_prob=out["log_prob"], value=out["value"],
+        reward=out["reward"], done=out["done"], truncation=out["truncation"],
+        next_dynamics=out["next_dynamics"], mode=out["mode"],
+        bootstrap_value=learner_lib.values(params, out["terminal_critic"], lcfg),
+        last_value=learner_lib.values(params, env_state.obs["critic"], lcfg))
+    ls, lmetrics = learner_lib.update(ts.learner, batch, k_update, lcfg, axis_name=axis_name)
+    metrics.update({f"learner/{k}": jnp.mean(v) for k, v in lmetrics.items()})
+    if axis_name is not None:
+        metrics = jax.lax.pmean(metrics, axis_name)
+        sums = jax.lax.psum(sums, axis_name)
+    metrics.update(sums)
+    ts = ts.replace(learner=ls, env_state=env_state, key=key, iteration=ts.iteration + 1,
+                    episode_return=ep_ret, episode_length=ep_len)
+    return ts, metrics
+
+
+def train_chunk(ts: TrainState, env, cfg: TrainConfig, length: int, axis_name=None):
+    """``length`` iterations in one ``lax.scan``; metrics stacked per iteration."""
+    body = functools.partial(_scan_iteration, env, cfg, axis_name)
+    return jax.lax.scan(body, ts, None, length=length)
+
+
+def _scan_iteration(env, cfg, axis_name, ts, _):
+    return train_iteration(ts, env, cfg, axis_name)
+
+
+# --------------------------------------------------------------------------- host side
+
+
+class Trainer:
+    """Jitted chunk functions (cached per length) and state placement for one config."""
+
+    def __init__(self, cfg: TrainConfig):
+        self.cfg = cfg
+        self.env = make_env(cfg)
+        self.placement = parallel.Placement(cfg.devices)
+        self._chunks = {}
+        self._rollouts = None
+
+    def init_state(self) -> TrainState:
+        return self.placement.put(init_train_state(self.cfg, self.env))
+
+    def abstract_state(self) -> TrainState:
+        shapes = jax.eval_shape(init_train_state, self.cfg, self.env)
+        return self.placement.abstract(shapes)
+
+    def chunk(self, ts: TrainState, length: int):
+        if length not in self._chunks:
+            fn = functools.partial(train_chunk, env=self.env, cfg=self.cfg, length=length)
+            self._chunks[length] = self.placement.jit(fn, ts)
+        return self._chunks[length](ts)
+
+    def rollout_only(self, ts: TrainState):
+        """A rollout without the update (for the env-step rate of ``bench train``)."""
+        if self._rollouts is None:
+            self._rollouts = self.placement.jit(_rollout_only, ts, env=self.env, cfg=self.cfg,
+                                                donate=False)
+        return self._rollouts(ts)
+
+
+def _rollout_only(ts, env, cfg, axis_name=None):
+    (env_state, ep_ret, ep_len), _, metrics, _ = rollout(ts, ts.key, env, cfg)
+    if axis_name is not None:
+        metrics = jax.lax.pmean(metrics, axis_name)
+    return ts.replace(env_state=env_state, episode_return=ep_ret, episode_length=ep_len), metrics
+
+
+@functools.lru_cache(maxsize=4)
+def _trainer_for(core: TrainConfig) -> Trainer:
+    return Trainer(core)
+
+
+def get_trainer(cfg: TrainConfig) -> Trainer:
+    """A ``Trainer`` shared by configs that differ only in iterations/chunk/logging fields
+    (so tests and resumed runs reuse compiled functions)."""
+    core = dataclasses.replace(cfg, iterations=0, chunk=1, checkpoint_every=1,
+                               keep_checkpoints=1, tensorboard=False)
+    return _trainer_for(core)
+
+
+def chunk_records(metrics: dict, first_iteration: int, cfg: TrainConfig, seconds: float) -> list:
+    """Per-iteration JSON records from a chunk's stacked metrics (host numpy)."""
+    n = len(next(iter(metrics.values())))
+    records = []
+    for i in range(n):
+        m = {k: float(v[i]) for k, v in metrics.items()}
+        it = first_iteration + i
+        rec = {"iteration": it, "env_steps": (it + 1) * cfg.steps_per_iteration,
+               "env_steps_per_s": n * cfg.steps_per_iteration / seconds, "seconds": seconds / n}
+        count = m.pop("episode/count")
+        length_sum = m.pop("episode/length_sum")
+        returns = {g: m.pop(f"episode/return_{g}_sum") for g in GROUPS}
+        rec.update(m)
+        rec["reward/total"] = sum(m[f"reward/{g}"] for g in GROUPS)
+        rec["nan_reset"] = int(m["nan_reset"])
+        rec["episode/count"] = int(count)
+        if count > 0:
+            for g in GROUPS:
+                rec[f"episode/return_{g}"] = returns[g] / count
+            rec["episode/return"] = sum(returns.values()) / count
+            rec["episode/length"] = length_sum / count
+        records.append(rec)
+    return records
+
+
+def first_nonfinite(records: list):
+    """``(index, key)`` of the first record with a non-finite value, else ``None``."""
+    for i, rec in enumerate(records):
+        for k, v in rec.items():
+            if isinstance(v, float) and not math.isfinite(v):
+                return i, k
+    return None
+
+
+def _chunk_summary(records: list) -> tuple:
+    rewards = {g: sum(r[f"reward/{g}"] for r in records) / len(records) for g in GROUPS}
+    count = sum(r["episode/count"] for r in records)
+    length = sum(r.get("episode/length", 0.0) * r["episode/count"] for r in records)
+    return rewards, (length / count if count else None)
+
+
+class TrainingDiverged(RuntimeError):
+    """A loss or reward became NaN/inf; the message names the iteration."""
+
+
+def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=sys.stdout) -> TrainState:
+    """Train ``cfg`` in ``run_dir`` (new, or resumed from its latest checkpoint)."""
+    run_dir = Path(run_dir)
+    trainer = get_trainer(cfg)
+    if not resume:
+        run_dir.mkdir(parents=True, exist_ok=False)
+    ckpt = Checkpointer(run_dir / "checkpoints", keep=cfg.keep_checkpoints, create=not resume)
+    if resume:
+        ts, meta = ckpt.restore(trainer.abstract_state())
+        check_matches(cfg, meta["config"])
+    else:
+        ts = trainer.init_state()
+    (run_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2) + "\n")
+    it = int(ts.iteration)
+    logger = MetricsLogger(run_dir, start_iteration=it, tensorboard=cfg.tensorboard, stream=stream)
+    rate = RateMeter()
+    last_saved = it if resume else None
+    try:
+        while it < cfg.iterations:
+            n = min(cfg.chunk, cfg.iterations - it)
+            t0 = time.perf_counter()
+            new_ts, metrics = trainer.chunk(ts, n)
+            metrics = jax.device_get(metrics)
+            seconds = time.perf_counter() - t0
+            records = chunk_records(metrics, it, cfg, seconds)
+            bad = first_nonfinite(records)
+            if bad is not None:
+                logger.write(records[: bad[0] + 1])
+                kept = f"iteration {last_saved}" if last_saved is not None else "none"
+                raise TrainingDiverged(f"non-finite {bad[1]} at iteration {records[bad[0]]['iteration']}; "
+                                       f"stopped, last good checkpoint: {kept}")
+            logger.write(records)
+            rate.update(seconds, n)
+            ts, prev, it = new_ts, it, it + n
+            if it // cfg.checkpoint_every > prev // cfg.checkpoint_every or it == cfg.iterations:
+                save_checkpoint(ckpt, ts, cfg, it)
+                last_saved = it
+            rewards, ep_len = _chunk_summary(records)
+            logger.progress(progress_line(it, cfg.iterations, it * cfg.steps_per_iteration,
+                                          records[-1]["env_steps_per_s"], rewards, ep_len,
+                                          rate.eta(cfg.iterations - it)))
+        if last_saved != it:
+            save_checkpoint(ckpt, ts, cfg, it)
+    finally:
+        logger.close()
+        ckpt.close()
+    return ts
+
+
+def save_checkpoint(ckpt: Checkpointer, ts: TrainState, cfg: TrainConfig, iteration: int) -> None:
+    spec = ts.learner.params.obs_spec
+    meta = {"config": to_dict(cfg), "iteration": iteration,
+            "env_steps": iteration * cfg.steps_per_iteration,
+            "obs_spec": {f.name: getattr(spec, f.name) for f in dataclasses.fields(spec)}}
+    ckpt.save(iteration, ts, ts.learner.params.network, meta)
+
+
+def check_matches(cfg: TrainConfig, saved: dict) -> None:
+    """Raise ``CheckpointError`` unless ``cfg`` equals the checkpoint's config (but RESUMABLE)."""
+    want, have = core_dict(cfg), dict(saved)
+    for k in RESUMABLE:
+        have.pop(k, None)
+    if want != have:
+        diff = _first_difference(have, want)
+        raise CheckpointError(f"config does not match the checkpoint: {diff}")
+
+
+def _first_difference(a, b, prefix="") -> str:
+    for k in sorted(set(a) | set(b)):
+        va, vb = a.get(k), b.get(k)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            if va != vb:
+                return _first_difference(va, vb, f"{prefix}{k}.")
+        elif va != vb:
+            return f"{prefix}{k} is {va!r} in the checkpoint, {vb!r} in the config"
+    return "configs differ"
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise ConfigError(message)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="python -m dhal_jax.train", description="Train DHAL (see module docstring).")
+    p.add_argument("--preset", default=None, help=f"one of {', '.join(PRESETS)} (default paper)")
+    p.add_argument("--out", default=None, help="new run directory (default runs/<preset>-<time>)")
+    p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
+    p.add_argument("--devices", type=int, default=None, help="data-parallel devices (default all local)")
+    p.add_argument("overrides", nargs="*", metavar="key=value")
+    return p
+
+
+def resolve_cli(argv) -> tuple:
+    """``(cfg, run_dir, resume)`` from the command line; raises ConfigError/CheckpointError."""
+    args = _parser().parse_args(argv)
+    overrides = parse_overrides(args.overrides)
+    devices = parallel.resolve_devices(args.devices)
+    if args.resume:
+        check(args.preset is None and args.out is None, "--resume takes neither --preset nor --out")
+        run_dir = Path(args.resume)
+        path = run_dir / "config.json"
+        if not path.exists():
+            raise CheckpointError(f"no config.json in {run_dir}")
+        try:
+            saved = json.loads(path.read_text())
+        except json.JSONDecodeError as e:
+            raise CheckpointError(f"corrupt {path}: {e}") from None
+        fixed = [k for k in overrides if k not in RESUMABLE]
+        check(not fixed, f"cannot change {fixed[0]!r} when resuming (allowed: {', '.join(RESUMABLE)})")
+        cfg = apply_overrides(config_from_dict(saved), dict(overrides, devices=str(devices)))
+        return cfg, run_dir, True
+    preset = args.preset or "paper"
+    cfg = build_config(preset, overrides, devices=devices)
+    run_dir = Path(args.out or f"runs/{preset}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}")
+    check(not run_dir.exists(), f"{run_dir} already exists; pick another --out or use --resume")
+    return cfg, run_dir, False
+
+
+def main(argv=None) -> int:
+    parallel.maybe_initialize_distributed()
+    try:
+        cfg, run_dir, resume = resolve_cli(sys.argv[1:] if argv is None else argv)
+        print(f"run dir {run_dir} | preset {cfg.preset} | env {cfg.env_name} | "
+              f"{cfg.num_envs} envs x {cfg.num_steps} steps | {cfg.iterations} iterations | "
+              f"{cfg.devices} device(s)", flush=True)
+        run(cfg, run_dir, resume=resume)
+    except (ConfigError, CheckpointError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except TrainingDiverged as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    print(f"done: {run_dir}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,119 @@
+"""Figures (Fig. 6, 9, 10, training curves), t-SNE and the headless mp4 renderer."""
+
+import json
+
+import imageio.v3 as iio
+import mujoco
+import numpy as np
+import pytest
+
+from dhal_jax import MJCF_DIR
+from dhal_jax.io import plots, video
+from rollout_fakes import synthetic_rollout
+
+
+def _is_png(path):
+    return path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_mode_segments():
+    assert plots.mode_segments(np.array([0, 0, 2, 2, 2, 1])) == [(0, 2, 0), (2, 5, 2), (5, 6, 1)]
+
+
+def test_rollout_figures(tmp_path):
+    steps = synthetic_rollout(length=60, num_modes=3)
+    fig9 = plots.plot_modes(tmp_path / "fig9.png", steps["time"], steps["q"], steps["mode"], 3)
+    fig6 = plots.plot_prediction(tmp_path / "fig6.png", steps["time"], steps["predicted_dynamics"],
+                                 steps["actual_dynamics"], steps["mode"])
+    assert _is_png(fig9) and _is_png(fig6)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fig6.png", "fig9.png"]
+
+
+def test_perplexity_calibration():
+    x = np.random.default_rng(0).normal(size=(120, 5)) * 4.0
+    sq = (x * x).sum(1)
+    p = plots._conditional_p(np.maximum(sq[:, None] + sq[None] - 2 * x @ x.T, 0), 15.0)
+    entropy = -np.sum(np.where(p > 0, p * np.log(np.maximum(p, 1e-300)), 0.0), axis=1)
+    np.testing.assert_allclose(np.exp(entropy), 15.0, rtol=1e-3)
+    np.testing.assert_allclose(p.sum(1), 1.0, rtol=1e-9)
+    assert np.all(np.diag(p) == 0)
+
+
+def test_tsne_separates_clusters(tmp_path):
+    rng = np.random.default_rng(0)
+    labels = np.repeat(np.arange(3), 50)
+    centres = rng.normal(size=(3, 32)) * 0.6
+    x = centres[labels] + rng.normal(size=(150, 32)) * 0.5
+    y = plots.tsne(x, perplexity=20, iterations=400)
+    d = ((y[:, None] - y[None]) ** 2).sum(-1)
+    np.fill_diagonal(d, np.inf)
+    assert (labels[d.argmin(1)] == labels).mean() > 0.95
+    within = np.mean([np.linalg.norm(y[labels == c] - y[labels == c].mean(0), axis=1).mean()
+                      for c in range(3)])
+    between = np.linalg.norm(y[labels == 0].mean(0) - y[labels == 1].mean(0))
+    assert between > 2 * within
+    assert _is_png(plots.plot_tsne(tmp_path / "fig10.png", x, labels, 3))
+
+
+def test_tsne_rejects_tiny_input():
+    with pytest.raises(ValueError, match="at least 4"):
+        plots.tsne(np.zeros((3, 2)))
+
+
+def test_training_curves(tmp_path):
+    metrics = tmp_path / "metrics.jsonl"
+    metrics.write_text("\n".join(json.dumps({"iteration": i, "env_steps": 100 * i, "reward/glide": 0.1 * i,
+                                             "reward/push": 0.2, "reward/sim2real": -0.1, "lr": 1e-3})
+                                 for i in range(5)) + "\n")
+    assert plots.reward_group_keys(plots.read_metrics(metrics)) == {
+        "glide": "reward/glide", "push": "reward/push", "sim2real": "reward/sim2real"}
+    assert _is_png(plots.plot_training_curves(tmp_path / "curves.png", metrics))
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text('{"lr": 1}\n')
+    with pytest.raises(ValueError, match="no reward-group"):
+        plots.plot_training_curves(tmp_path / "x.png", bad)
+
+
+def test_led_bar_colours():
+    frame = np.zeros((48, 64, 3), np.uint8)
+    out = video.draw_led_bar(frame, 2, np.array([0.5, 0.25, 0.25]))
+    assert tuple(out[0, 0]) == tuple((np.array(plots.mode_color(2)) * 255).astype(np.uint8))
+    band = out[video.LED_HEIGHT]
+    assert tuple(band[10]) == tuple((np.array(plots.mode_color(0)) * 255).astype(np.uint8))
+    assert tuple(band[40]) == tuple((np.array(plots.mode_color(1)) * 255).astype(np.uint8))
+    assert tuple(band[60]) == tuple((np.array(plots.mode_color(2)) * 255).astype(np.uint8))
+    assert not frame.any()
+
+
+def test_video_of_scene_has_expected_frames(tmp_path):
+    model = mujoco.MjModel.from_xml_path(str(MJCF_DIR / "scene_flat.xml"))
+    length = 9
+    qpos = np.tile(model.qpos0, (length, 1))
+    qpos[:, 0] = np.linspace(0.0, 0.3, length)       # slide the trunk's free joint
+    mode = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2])
+    path = video.write_rollout_video(tmp_path / "rollout.mp4", model, qpos, mode,
+                                     np.full((length, 3), 1 / 3), control_dt=0.02, stride=2,
+                                     width=160, height=128)
+    frames = iio.imread(path)
+    assert frames.shape == (5, 128, 160, 3)
+    led = frames[:, 4, 80].astype(int)               # LED bar of frames at steps 0, 2, 4, 6, 8
+    want = [(np.array(plots.mode_color(m)) * 255).astype(int) for m in mode[::2]]
+    assert np.abs(led - np.array(want)).max() < 40
+    assert frames[:, 40:].std() > 5                   # the scene itself was drawn
+    assert [p.name for p in tmp_path.iterdir()] == ["rollout.mp4"]
+
+
+def test_video_rejects_wrong_qpos(tmp_path):
+    model = mujoco.MjModel.from_xml_path(str(MJCF_DIR / "scene_flat.xml"))
+    with pytest.raises(ValueError, match="qpos"):
+        video.write_rollout_video(tmp_path / "x.mp4", model, np.zeros((3, 2)), np.zeros(3, int))
+
+
+def test_unknown_backend_is_a_clear_error(monkeypatch):
+    monkeypatch.setenv("MUJOCO_GL", "vulkan")
+    video.select_gl_backend.cache_clear()
+    try:
+        with pytest.raises(video.RenderError, match="MUJOCO_GL='vulkan'"):
+            video.select_gl_backend()
+    finally:
+        video.select_gl_backend.cache_clear()
