@@ -42,6 +42,7 @@ POLICIES = ("beta", "gaussian")
 CRITICS = ("multi", "single", "single_transfer")
 ACTOR_INPUTS = ("dhal", "privileged")
 LR_SCHEDULES = ("adaptive", "fixed")
+MODE_GATINGS = ("loss", "output")
 #: Parameter groups each optimiser updates (top-level keys of the network params).
 PPO_GROUPS = ("actor", "critics", "encoders")
 DYNAMICS_GROUPS = ("selector", "encoders", "decoders")
@@ -64,6 +65,7 @@ class LearnerConfig:
     contact_coef: float = 0.8
     mode_entropy_coef: float = 0.01         # H(p) is minimised
     dynamics_lr: float = 1e-3
+    mode_gating: str = "loss"               # "output": gate decoder outputs (eq. 7); see dynamics_loss
     # --- actor and critics ---
     actor_hidden: tuple = (512, 256, 128)
     critic_hidden: tuple = (512, 256, 128)
@@ -102,6 +104,8 @@ class LearnerConfig:
         check(self.vae_beta >= 0, f"vae_beta must be >= 0, got {self.vae_beta}")
         check(self.contact_coef >= 0, f"contact_coef must be >= 0, got {self.contact_coef}")
         check(self.dynamics_lr > 0, f"dynamics_lr must be > 0, got {self.dynamics_lr}")
+        check(self.mode_gating in MODE_GATINGS,
+              f"unknown mode_gating {self.mode_gating!r}; choose one of {', '.join(MODE_GATINGS)}")
         check(self.policy in POLICIES, f"unknown policy {self.policy!r}; choose one of {', '.join(POLICIES)}")
         check(self.action_bound > 0, f"action_bound must be > 0, got {self.action_bound}")
         check(self.critic in CRITICS, f"unknown critic {self.critic!r}; choose one of {', '.join(CRITICS)}")
@@ -330,16 +334,26 @@ def dynamics_loss(params: Params, history: jax.Array, target: jax.Array, key: ja
     """L_DHA = MSE + contact_coef BCE + vae_beta KL + mode_entropy_coef H(p) (eqs. 8-9).
 
     The mode is a straight-through categorical sample, so the automaton learns which mode's
-    VAE predicts the next clean frame best.
+    VAE predicts the next clean frame best. ``cfg.mode_gating``: "output" gates the decoder
+    outputs with the one-hot (eq. 7) before the loss; "loss" gates each mode's loss terms
+    instead (same forward value; the straight-through gradient on p is then each mode's own
+    loss, i.e. the gradient of the expected loss E_p[L_i]).
     """
     mode_key, z_key = jax.random.split(key)
     logits = _apply(params, cfg, "mode_logits", history)
     onehot = sample_mode(logits, mode_key, cfg.gumbel_tau)
     mu, logvar = _apply(params, cfg, "encode", history)
     frame_k, contact_k = _apply(params, cfg, "decode", reparameterise(z_key, mu, logvar))
-    mse, bce = reconstruction_terms(select_mode(onehot, frame_k), select_mode(onehot, contact_k),
-                                    target, params.obs_spec.dynamics)
-    kl = select_mode(onehot, gaussian_kl(mu, logvar)[..., None])[..., 0]
+
+    def gate(per_mode):
+        return select_mode(onehot, per_mode[..., None])[..., 0]
+
+    dim = params.obs_spec.dynamics
+    if cfg.mode_gating == "loss":
+        mse, bce = (gate(x) for x in reconstruction_terms(frame_k, contact_k, target[None], dim))
+    else:
+        mse, bce = reconstruction_terms(select_mode(onehot, frame_k), select_mode(onehot, contact_k), target, dim)
+    kl = gate(gaussian_kl(mu, logvar))
     entropy = mode_entropy(logits)
     mse, bce, kl, entropy = (jnp.mean(x) for x in (mse, bce, kl, entropy))
     loss = mse + cfg.contact_coef * bce + cfg.vae_beta * kl + cfg.mode_entropy_coef * entropy

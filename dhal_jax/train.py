@@ -100,7 +100,7 @@ PRESETS = {
     "smoke": dict(env_name="skateboard", num_envs=8, num_steps=24, iterations=2, chunk=2,
                   checkpoint_every=2, env={}, learner={"num_minibatches": 2, "num_epochs": 2}),
     # The toy hybrid system with a small learner (fast tests).
-    "toy": dict(env_name="toy_hybrid", num_envs=16, num_steps=16, iterations=20, chunk=5,
+    "toy": dict(env_name="toy_hybrid", num_envs=32, num_steps=16, iterations=40, chunk=2,
                 checkpoint_every=10, env={"episode_steps": 50},
                 learner=dict(num_minibatches=2, num_epochs=2, selector_hidden=(32, 16),
                              latent_dim=4, encoder_frame_features=8, encoder_channels=(8, 4),
@@ -314,7 +314,9 @@ def train_iteration(ts: TrainState, env, cfg: TrainConfig, axis_name=None):
 def train_chunk(ts: TrainState, env, cfg: TrainConfig, length: int, axis_name=None):
     """``length`` iterations in one ``lax.scan``; metrics stacked per iteration."""
     body = functools.partial(_scan_iteration, env, cfg, axis_name)
-    return jax.lax.scan(body, ts, None, length=length)
+    out, metrics = jax.lax.scan(body, ts, None, length=length)
+    # strong dtypes out as in, so the next call hits the compile cache
+    return jax.tree.map(lambda new, old: jnp.asarray(new, old.dtype), out, ts), metrics
 
 
 def _scan_iteration(env, cfg, axis_name, ts, _):
@@ -341,14 +343,25 @@ class Trainer:
         shapes = jax.eval_shape(init_train_state, self.cfg, self.env)
         return self.placement.abstract(shapes)
 
-    def chunk(self, ts: TrainState, length: int):
+    def _chunk_fn(self, ts: TrainState, length: int):
         if length not in self._chunks:
             fn = functools.partial(train_chunk, env=self.env, cfg=self.cfg, length=length)
             self._chunks[length] = self.placement.jit(fn, ts)
-        return self._chunks[length](ts)
+        return self._chunks[length]
+
+    def chunk(self, ts: TrainState, length: int):
+        """``length`` iterations from ``ts`` (donated): ``(new state, stacked metrics)``."""
+        return self._chunk_fn(ts, length)(ts)
+
+    def compile_chunk(self, ts: TrainState, length: int) -> float:
+        """Compile the ``length``-iteration chunk ahead of time; returns seconds."""
+        start = time.perf_counter()
+        self._chunks[length] = self._chunk_fn(ts, length).lower(ts).compile()
+        return time.perf_counter() - start
 
     def rollout_only(self, ts: TrainState):
-        """A rollout without the update (for the env-step rate of ``bench train``)."""
+        """One rollout without the update (``bench train``'s raw env-step rate); returns
+        ``(state, metrics)``; ``ts`` is not donated."""
         if self._rollouts is None:
             self._rollouts = self.placement.jit(_rollout_only, ts, env=self.env, cfg=self.cfg,
                                                 donate=False)

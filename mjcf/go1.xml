@@ -22,7 +22,7 @@
   Keyframes (qpos in this model's order; ctrl = joint targets that hold the pose):
     glide: all four feet on the deck (robot.GLIDE_POSE), four wheels on the ground.
     push:  robot.DEFAULT_POSE, right feet on the ground, left feet on the deck.
-  Both were settled in plain MuJoCo on the flat scene (see tests/test_physics.py).
+  Both are written by make_keyframes.py (settled in plain MuJoCo on the flat scene).
 -->
 <mujoco model="go1_skateboard">
   <compiler angle="radian" autolimits="true"/>
@@ -177,9 +177,9 @@
   </actuator>
 
   <keyframe>
-    <key name="glide" qpos="0 0 0.25926 0.99973 0.0080048 -0.018117 -0.012094 0.29059 1.0733 -2.5283 -0.28739 1.0722 -2.5287 0.72814 0.11428 0.67083 -0.082137 -0.0086384 0 0 -0.0085455 0 0 0.27227 1.0639 -2.5864 -0.27037 1.0654 -2.5804"
+    <key name="glide" qpos="0 0 0.25926 0.99973 0.008003 -0.018115 -0.012099 0.29059 1.0733 -2.5283 -0.28739 1.0722 -2.5287 0.72814 0.11429 0.67083 -0.082134 -0.008637 0 0 -0.0085441 0 0 0.27227 1.0639 -2.5864 -0.27037 1.0654 -2.5803"
          ctrl="0.3 1.1 -2.4 -0.3 1.1 -2.4 0.3 1.1 -2.4 -0.3 1.1 -2.4"/>
-    <key name="push" qpos="0 0 0.23519 0.99923 -0.035226 0.008788 -0.014559 -0.17528 1.0022 -1.9214 0.16847 1.5174 -2.5781 0.86455 -0.046164 0.49814 0.047634 0.027815 0 0 0.027433 0 0 -0.16551 0.99955 -1.8931 0.15607 1.5142 -2.539"
+    <key name="push" qpos="0 0 0.23519 0.99923 -0.035241 0.0088316 -0.014532 -0.17538 1.0022 -1.9214 0.16852 1.5174 -2.5782 0.86456 -0.046139 0.49814 0.047715 0.027828 0 0 0.027445 0 0 -0.1655 0.99962 -1.893 0.15607 1.5143 -2.5389"
          ctrl="-0.1 1 -1.8 0.1 1.5 -2.4 -0.1 1 -1.8 0.1 1.5 -2.4"/>
   </keyframe>
 </mujoco>

@@ -17,7 +17,7 @@
   collides spheres with plane, box and hfield; cylinders only with planes): one contact per
   wheel-ground pair. Inertias are those of the primitive shapes (the reference's zero truck
   and wheel inertias would make the stiff truck spring unstable).
-  Wheel bearings: damping 5e-4 N m s/rad, about 2 N of rolling resistance at 1 m/s in total.
+  Wheel bearings: damping 2e-4 N m s/rad, about 0.9 N of rolling resistance at 1 m/s in total.
   All contacts are explicit <pair>s (go1.xml, scene_*.xml); these geoms have contype 0.
 -->
 <mujoco>
@@ -35,12 +35,12 @@
     <geom type="box" pos="0 0 -0.035" size="0.01 0.09 0.01" contype="0" conaffinity="0"
           mass="0" rgba="0.7 0.7 0.7 1"/>
     <body name="wheel_fl_body" pos="0 0.1 -0.07">
-      <joint name="wheel_fl" type="hinge" axis="0 1 0" damping="0.0005" armature="0"/>
+      <joint name="wheel_fl" type="hinge" axis="0 1 0" damping="0.0002" armature="0"/>
       <inertial pos="0 0 0" mass="0.2" diaginertia="0.000077 0.00009 0.000077"/>
       <geom name="wheel_fl" type="sphere" size="0.03" contype="0" conaffinity="0" rgba="0.9 0.9 0.2 1"/>
     </body>
     <body name="wheel_fr_body" pos="0 -0.1 -0.07">
-      <joint name="wheel_fr" type="hinge" axis="0 1 0" damping="0.0005" armature="0"/>
+      <joint name="wheel_fr" type="hinge" axis="0 1 0" damping="0.0002" armature="0"/>
       <inertial pos="0 0 0" mass="0.2" diaginertia="0.000077 0.00009 0.000077"/>
       <geom name="wheel_fr" type="sphere" size="0.03" contype="0" conaffinity="0" rgba="0.9 0.9 0.2 1"/>
     </body>
@@ -52,12 +52,12 @@
     <geom type="box" pos="0 0 -0.035" size="0.01 0.09 0.01" contype="0" conaffinity="0"
           mass="0" rgba="0.7 0.7 0.7 1"/>
     <body name="wheel_rl_body" pos="0 0.1 -0.07">
-      <joint name="wheel_rl" type="hinge" axis="0 1 0" damping="0.0005" armature="0"/>
+      <joint name="wheel_rl" type="hinge" axis="0 1 0" damping="0.0002" armature="0"/>
       <inertial pos="0 0 0" mass="0.2" diaginertia="0.000077 0.00009 0.000077"/>
       <geom name="wheel_rl" type="sphere" size="0.03" contype="0" conaffinity="0" rgba="0.9 0.9 0.2 1"/>
     </body>
     <body name="wheel_rr_body" pos="0 -0.1 -0.07">
-      <joint name="wheel_rr" type="hinge" axis="0 1 0" damping="0.0005" armature="0"/>
+      <joint name="wheel_rr" type="hinge" axis="0 1 0" damping="0.0002" armature="0"/>
       <inertial pos="0 0 0" mass="0.2" diaginertia="0.000077 0.00009 0.000077"/>
       <geom name="wheel_rr" type="sphere" size="0.03" contype="0" conaffinity="0" rgba="0.9 0.9 0.2 1"/>
     </body>

@@ -1,7 +1,12 @@
 <!-- Solver options, lights and materials shared by the scenes. -->
 <mujoco>
+  <compiler angle="radian" autolimits="true"/>
   <option timestep="0.005" iterations="4" ls_iterations="8" solver="Newton" cone="pyramidal"
           integrator="implicitfast"/>
+  <default>
+    <!-- no implicit collisions anywhere: every contact is an explicit <pair> -->
+    <geom contype="0" conaffinity="0"/>
+  </default>
   <statistic center="0 0 0.2" extent="1.0"/>
   <visual>
     <headlight diffuse="0.7 0.7 0.7" ambient="0.3 0.3 0.3" specular="0 0 0"/>

@@ -5,7 +5,7 @@ paper's sense (Sec. III-A): with the "foot" on the ground (contact 1, push mode)
 accelerates the mass against ground drag; with the foot on the "board" (contact 0, glide
 mode) the mass coasts with little drag. ``action[1] > 0`` puts the foot down. A phase cycle
 (period ``cycle_period_s``, first half push, second half glide, as the paper's Table II
-indicators) decides which reward group is active:
+indicators; a random offset per episode) decides which reward group is active:
 
 - glide (x glide indicator): ``on_board`` (foot up) and ``speed`` (keep the command speed);
 - push (x push indicator): ``tracking`` (reach the command speed) and ``contact`` (foot down);
@@ -76,6 +76,7 @@ class ToyPhys:
     cmd: jax.Array          # commanded speed
     contact: jax.Array      # 1.0 foot on the ground (push mode), 0.0 on the board (glide mode)
     t: jax.Array            # int32 steps in this episode
+    phase0: jax.Array       # phase offset of this episode (desynchronises the envs)
     steps_total: jax.Array  # int32 steps over all episodes (for the NaN test hook)
     last_action: jax.Array  # (action,)
     key: jax.Array
@@ -90,23 +91,24 @@ class ToyHybridEnv:
                                 critic=8, dynamics=3, contacts=1, action=config.action_size)
 
     # --- pure helpers ---
-    def _phase(self, t):
+    def _phase(self, p: ToyPhys):
         """Cycle fraction in [0, 1): first half push, second half glide."""
-        return jnp.mod(t * self.config.dt, self.config.cycle_period_s) / self.config.cycle_period_s
+        c = self.config
+        return jnp.mod(p.t * c.dt / c.cycle_period_s + p.phase0, 1.0).astype(jnp.float32)
 
     def _frame(self, p: ToyPhys, v_obs):
-        phi = 2 * jnp.pi * self._phase(p.t)
+        phi = 2 * jnp.pi * self._phase(p)
         return jnp.concatenate([jnp.stack([v_obs, p.cmd, jnp.sin(phi), jnp.cos(phi)]), p.last_action])
 
     def _critic(self, p: ToyPhys):
-        phi_frac = self._phase(p.t)
+        phi_frac = self._phase(p)
         phi = 2 * jnp.pi * phi_frac
         push = (phi_frac < 0.5).astype(jnp.float32)
         return jnp.stack([p.v, p.cmd, jnp.sin(phi), jnp.cos(phi), p.contact, 1.0 - push, push,
                           p.t / self.config.episode_steps])
 
     def _dynamics(self, p: ToyPhys):
-        phi = 2 * jnp.pi * self._phase(p.t)
+        phi = 2 * jnp.pi * self._phase(p)
         return jnp.stack([p.v, jnp.sin(phi), jnp.cos(phi), p.contact])
 
     def _noisy_v(self, p: ToyPhys, key):
@@ -114,16 +116,16 @@ class ToyHybridEnv:
 
     def _initial(self, key, steps_total):
         c = self.config
-        k_cmd, k_v, k_c, k_next = jax.random.split(key, 4)
+        k_cmd, k_v, k_c, k_phase, k_next = jax.random.split(key, 5)
         cmd = jax.random.uniform(k_cmd, minval=c.cmd_range[0], maxval=c.cmd_range[1])
         return ToyPhys(v=jax.random.uniform(k_v, maxval=cmd), cmd=cmd,
                        contact=jax.random.bernoulli(k_c).astype(jnp.float32),
-                       t=jnp.int32(0), steps_total=steps_total,
+                       t=jnp.int32(0), phase0=jax.random.uniform(k_phase), steps_total=steps_total,
                        last_action=jnp.zeros((c.action_size,), jnp.float32), key=k_next)
 
     def _rewards(self, p: ToyPhys, new: ToyPhys, action):
         c = self.config
-        push_ind = (self._phase(p.t) < 0.5).astype(jnp.float32)
+        push_ind = (self._phase(p) < 0.5).astype(jnp.float32)
         glide_ind = 1.0 - push_ind
         err2 = jnp.square(new.v - new.cmd)
         raw = {
@@ -144,7 +146,7 @@ class ToyHybridEnv:
             reward[g] = jnp.maximum(total, 0.0) if c.clip_group_rewards else total
         poisoned = (c.nan_reward_after_steps >= 0) & (new.steps_total >= c.nan_reward_after_steps)
         reward["glide"] = jnp.where(poisoned, jnp.nan, reward["glide"])
-        metrics.update(phase=self._phase(p.t), glide_indicator=glide_ind, push_indicator=push_ind)
+        metrics.update(phase=self._phase(p), glide_indicator=glide_ind, push_indicator=push_ind)
         return reward, metrics
 
     # --- interface ---
@@ -162,7 +164,7 @@ class ToyHybridEnv:
         zero = jnp.float32(0.0)
         reward = {g: zero for g in GROUPS}
         metrics = {f"{g}/{n}": zero for g in GROUPS for n in REWARD_WEIGHTS[g]}
-        metrics.update(phase=self._phase(p.t), glide_indicator=zero, push_indicator=zero,
+        metrics.update(phase=self._phase(p), glide_indicator=zero, push_indicator=zero,
                        nan_reset=zero, episode_length=zero)
         return State(pipeline_state=p, obs=obs, reward=reward, done=zero, metrics=metrics,
                      info={"truncation": zero, "terminal_critic": critic})

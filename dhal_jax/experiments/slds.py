@@ -1,8 +1,9 @@
 """Hybrid-system check (paper appendix, "Hybrid Dynamics automata Validation"): a switching
 linear dynamical system with known modes.
 
-Three affine modes on a 2-D state, x' = A_m (x - c_m) + c_m + noise, each A_m a distinct
-stable rotation/contraction about its own centre c_m; the mode follows a sticky Markov chain.
+A piecewise-linear system on a 2-D state: three bands of x_0 (the guards) each with its own
+x' = A_m x + noise, A_m a distinct stable rotation/contraction; short sequences from random
+starts cover the plane, so the mode switches along the way.
 The learner's automaton + per-mode beta-VAEs (the same modules and ``dynamics_loss`` as in
 training, sizes from the data: history window, frame = state, target = next state, no
 contacts) are fitted on next-state prediction, unsupervised, with K = 1 and K = 3 modes.
@@ -27,20 +28,22 @@ from dhal_jax import learner
 from dhal_jax.config_utils import ConfigError, check, parse_value, replace_checked
 from dhal_jax.envs.types import ObsSpec
 
-#: (rotation angle rad, contraction, centre) per true mode.
-MODES = ((0.35, 0.95, (1.0, 0.0)), (-0.5, 0.9, (-1.0, 0.6)), (0.0, 0.7, (0.0, -1.0)))
+#: Per true mode: rotation angle (rad) and contraction of A_m; mode m holds where
+#: BOUNDARIES[m - 1] <= x_0 < BOUNDARIES[m] (the automaton's guards).
+MODES = ((0.5, 0.99), (0.2, 0.98), (0.35, 1.0))
+NUM_MODES = len(MODES)
+BOUNDARIES = (-0.4, 0.4)
 
 
 @dataclasses.dataclass(frozen=True)
 class SLDSConfig:
-    num_train: int = 64          # training sequences
-    num_test: int = 16           # held-out sequences
-    length: int = 120            # transitions per sequence
-    history: int = 20            # window fed to automaton and encoders
-    stay_prob: float = 0.97      # Markov chain: P(m_{t+1} = m_t)
+    num_train: int = 256         # training sequences
+    num_test: int = 64           # held-out sequences
+    length: int = 40             # transitions per sequence
+    history: int = 12            # window fed to automaton and encoders
     noise: float = 0.01          # process noise std
     steps: int = 1500            # optimiser steps
-    batch_size: int = 256
+    batch_size: int = 128
     learning_rate: float = 2e-3
     vae_beta: float = 1e-3
     mode_entropy_coef: float = 0.01
@@ -50,35 +53,30 @@ class SLDSConfig:
         for name in ("num_train", "num_test", "length", "history", "steps", "batch_size"):
             check(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
         check(self.length > self.history, f"length must exceed history, got {self.length} <= {self.history}")
-        check(0.0 <= self.stay_prob <= 1.0, f"stay_prob must be in [0, 1], got {self.stay_prob}")
         check(self.noise >= 0, f"noise must be >= 0, got {self.noise}")
         check(self.learning_rate > 0, f"learning_rate must be > 0, got {self.learning_rate}")
 
 
-def mode_matrices() -> tuple:
-    """A_m (3, 2, 2) and c_m (3, 2) of the true modes."""
-    mats, centres = [], []
-    for angle, scale, centre in MODES:
-        c, s = np.cos(angle), np.sin(angle)
-        mats.append(scale * np.array([[c, -s], [s, c]]))
-        centres.append(centre)
-    return np.array(mats, np.float32), np.array(centres, np.float32)
+def mode_matrices() -> np.ndarray:
+    """A_m (K, 2, 2) = contraction x rotation."""
+    return np.array([r * np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]) for a, r in MODES],
+                    np.float32)
+
+
+def true_mode(x: np.ndarray) -> np.ndarray:
+    """The mode whose guard holds at state x (..., 2)."""
+    return np.searchsorted(np.asarray(BOUNDARIES), x[..., 0], side="right")
 
 
 def simulate(rng: np.random.Generator, num: int, cfg: SLDSConfig):
     """States (num, length + 1, 2) and true modes (num, length) of transition t -> t + 1."""
-    mats, centres = mode_matrices()
-    k = len(MODES)
+    mats = mode_matrices()
     x = np.zeros((num, cfg.length + 1, 2), np.float32)
     m = np.zeros((num, cfg.length), np.int64)
-    x[:, 0] = rng.uniform(-1.5, 1.5, (num, 2))
-    m[:, 0] = rng.integers(0, k, num)
+    x[:, 0] = rng.uniform(-2.0, 2.0, (num, 2))
     for t in range(cfg.length):
-        if t > 0:
-            switch = rng.random(num) > cfg.stay_prob
-            m[:, t] = np.where(switch, (m[:, t - 1] + rng.integers(1, k, num)) % k, m[:, t - 1])
-        a, c = mats[m[:, t]], centres[m[:, t]]
-        x[:, t + 1] = np.einsum("nij,nj->ni", a, x[:, t] - c) + c + cfg.noise * rng.standard_normal((num, 2))
+        m[:, t] = true_mode(x[:, t])
+        x[:, t + 1] = np.einsum("nij,nj->ni", mats[m[:, t]], x[:, t]) + cfg.noise * rng.standard_normal((num, 2))
     return x, m
 
 
@@ -136,7 +134,7 @@ def run(cfg: SLDSConfig, mode_counts=(1, 3)) -> dict:
         params = jax.jit(fit, static_argnums=(3, 4))(jax.random.key(cfg.seed), train_hist, train_next, lcfg, cfg)
         pred, _, mode = jax.jit(learner.predict_dynamics, static_argnums=2)(params, jnp.asarray(test_hist), lcfg)
         out[f"K{k}"] = {
-            "mode_accuracy": best_matching_accuracy(np.asarray(mode), test_modes, k, len(MODES)),
+            "mode_accuracy": best_matching_accuracy(np.asarray(mode), test_modes, k, NUM_MODES),
             "prediction_mse": float(np.mean((np.asarray(pred) - test_next) ** 2)),
             "mode_usage": np.bincount(np.asarray(mode), minlength=k).tolist(),
         }

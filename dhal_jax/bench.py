@@ -1,0 +1,174 @@
+"""JSON benchmarks: ``python -m dhal_jax.bench {env,...} [options]``.
+
+Each benchmark is a subcommand with its own argparse subparser (``add_<name>_parser``) and a
+function ``bench_<name>(args) -> dict``; ``main`` prints the dict as JSON. Compile time is
+measured apart (ahead-of-time ``lower().compile()``) and excluded from every rate; each
+timed call runs after one warm-up call and ends with ``block_until_ready``.
+
+env: raw MJX physics steps/s of the scene (``vmap(mjx.step)`` in a jitted ``lax.scan``,
+nominal model) and full ``env.step`` env-steps/s (random actions in [-3, 3], auto-reset
+included), at each batch size.
+
+train: end-to-end training env-steps/s of a preset (``--preset paper``, ``key=value``
+overrides as for ``dhal_jax.train``), time per iteration, compile time of the training
+chunk, device memory, and the rollout-only env-step rate (``learner.act`` + ``env.step``, no
+update) measured in the same run; ``learner_share`` = 1 - rollout time / iteration time.
+``python -m dhal_jax.bench train --preset smoke --iterations 2 num_envs=8 num_steps=4``
+"""
+
+import argparse
+import json
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+from mujoco import mjx
+
+from dhal_jax.config_utils import ConfigError
+from dhal_jax.envs import make, robot
+
+
+def _compile(fn, *args):
+    """(compiled fn, compile seconds)."""
+    start = time.perf_counter()
+    compiled = jax.jit(fn).lower(*args).compile()
+    return compiled, time.perf_counter() - start
+
+
+def _timed(compiled, *args):
+    """Seconds of one call after a warm-up call."""
+    jax.block_until_ready(compiled(*args))
+    start = time.perf_counter()
+    jax.block_until_ready(compiled(*args))
+    return time.perf_counter() - start
+
+
+def physics_rollout(model, data, substeps):
+    """``substeps`` batched ``mjx.step`` calls in one scan (data has a leading env axis)."""
+    step = jax.vmap(mjx.step, in_axes=(None, 0))
+
+    def body(d, _):
+        return step(model, d), None
+
+    return jax.lax.scan(body, data, None, length=substeps)[0]
+
+
+def env_rollout(env, state, key, steps):
+    """``steps`` batched ``env.step`` calls with uniform random actions in one scan."""
+    step = jax.vmap(env.step)
+    shape = (state.done.shape[0], robot.NUM_JOINTS)
+
+    def body(s, k):
+        action = jax.random.uniform(k, shape, jnp.float32, -robot.ACTION_BOUND, robot.ACTION_BOUND)
+        return step(s, action), None
+
+    return jax.lax.scan(body, state, jax.random.split(key, steps))[0]
+
+
+def bench_env(args) -> dict:
+    """Physics and env throughput of the skateboard scene at each ``args.envs`` batch."""
+    env = make("skateboard", scene=args.scene)
+    key = jax.random.PRNGKey(args.seed)
+    results = []
+    for n in args.envs:
+        reset, reset_compile = _compile(jax.vmap(env.reset), jax.random.split(key, n))
+        state = reset(jax.random.split(key, n))
+        substeps = args.steps * env.config.decimation
+        physics, physics_compile = _compile(lambda d: physics_rollout(env.model, d, substeps),
+                                            state.pipeline_state)
+        physics_s = _timed(physics, state.pipeline_state)
+        rollout, env_compile = _compile(lambda s, k: env_rollout(env, s, k, args.steps), state, key)
+        env_s = _timed(rollout, state, key)
+        results.append({
+            "envs": n,
+            "physics_steps_per_s": n * substeps / physics_s,
+            "env_steps_per_s": n * args.steps / env_s,
+            "physics_compile_s": physics_compile,
+            "env_compile_s": env_compile,
+            "reset_compile_s": reset_compile,
+        })
+    return {"benchmark": "env", "scene": args.scene, "steps": args.steps,
+            "decimation": env.config.decimation, "device": str(jax.devices()[0]),
+            "backend": jax.default_backend(), "results": results}
+
+
+def add_env_parser(sub) -> None:
+    p = sub.add_parser("env", help="MJX physics and env.step throughput")
+    p.add_argument("--envs", type=int, nargs="+", default=[4096, 8192], help="batch sizes")
+    p.add_argument("--steps", type=int, default=100, help="control steps per timed rollout")
+    p.add_argument("--scene", default="flat", help="scene name (mjcf/scene_<scene>.xml)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(run=bench_env)
+
+
+def bench_train(args) -> dict:
+    """End-to-end training rate of a preset, and its rollout-only env-step rate in the same run."""
+    from dhal_jax import parallel, train
+
+    cfg = train.build_config(args.preset, train.parse_overrides(args.overrides),
+                             devices=parallel.resolve_devices(args.devices))
+    trainer = train.get_trainer(cfg)
+    ts = trainer.init_state()
+    rollout_compile = time.perf_counter()
+    jax.block_until_ready(trainer.rollout_only(ts))           # compile + warm-up
+    rollout_compile = time.perf_counter() - rollout_compile
+    start = time.perf_counter()
+    jax.block_until_ready(trainer.rollout_only(ts))
+    rollout_s = time.perf_counter() - start
+    compile_s = trainer.compile_chunk(ts, args.iterations)
+    ts, _ = jax.block_until_ready(trainer.chunk(ts, args.iterations))   # warm-up
+    start = time.perf_counter()
+    ts, metrics = jax.block_until_ready(trainer.chunk(ts, args.iterations))
+    iteration_s = (time.perf_counter() - start) / args.iterations
+    stats = jax.local_devices()[0].memory_stats()
+    memory = None if stats is None else {k: stats[k] for k in ("bytes_in_use", "peak_bytes_in_use",
+                                                                "bytes_limit") if k in stats}
+    steps = cfg.steps_per_iteration
+    return {"benchmark": "train", "preset": cfg.preset, "env": cfg.env_name,
+            "num_envs": cfg.num_envs, "num_steps": cfg.num_steps, "devices": cfg.devices,
+            "iterations": args.iterations, "device": str(jax.devices()[0]),
+            "backend": jax.default_backend(),
+            "train_env_steps_per_s": steps / iteration_s, "iteration_s": iteration_s,
+            "compile_s": compile_s, "rollout_compile_s": rollout_compile,
+            "rollout_env_steps_per_s": steps / rollout_s, "rollout_s": rollout_s,
+            "learner_share": max(0.0, 1.0 - rollout_s / iteration_s),
+            "final_reward_total": float(sum(jnp.mean(metrics[f"reward/{g}"]) for g in train.GROUPS)),
+            "device_memory": memory}
+
+
+def add_train_parser(sub) -> None:
+    p = sub.add_parser("train", help="end-to-end training iterations/s of a preset")
+    p.add_argument("--preset", default="paper")
+    p.add_argument("--iterations", type=int, default=3, help="iterations per timed chunk")
+    p.add_argument("--devices", type=int, default=None, help="data-parallel devices (default all)")
+    p.add_argument("overrides", nargs="*", metavar="key=value", help="TrainConfig overrides")
+    p.set_defaults(run=bench_train)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m dhal_jax.bench", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="benchmark", required=True)
+    add_env_parser(sub)
+    add_train_parser(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "iterations", 1) < 1:
+        parser.error("--iterations must be >= 1")
+    if any(v < 1 for v in getattr(args, "envs", [1])) or getattr(args, "steps", 1) < 1:
+        parser.error("--envs and --steps must be >= 1")
+    try:
+        result = args.run(args)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

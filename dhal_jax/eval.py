@@ -1,0 +1,258 @@
+"""Evaluate a trained policy in the paper's test scenarios (paper Sec. V-D, Table III).
+
+    python -m dhal_jax.eval --checkpoint RUN --scenario all --episodes 10 --seed 0 --out eval.json
+
+The policy runs deterministically (argmax mode, Beta mean) for one episode per env, with
+sensor noise on and a fixed command (default vx 1.0 m/s, yaw 0). Scenarios (``SCENARIOS``)
+are env configs on top of the policy's training config, with domain randomisation off except
+where the scenario sets it:
+
+    ceramic      flat ground, nominal friction (1.0) and rolling force (range midpoint)
+    carpet       flat, friction 2.0 and the lowest rolling-friction force of training (10 N):
+                 a grippy floor on which the board rolls worse
+    disturbance  ceramic with random trunk-velocity kicks (+-0.5 m/s) every 3 s
+    slope, step, uneven   the scene files ``mjcf/scene_<name>.xml``
+
+Per episode (``episode_metrics``): success as in the paper = at least one full board-down
+and board-up cycle, more than 5 m travelled, no failure termination and no foot-board
+detachment (the FL foot leaving its deck marker). ``summarize`` aggregates a scenario:
+success_rate, episodes, mean_distance, glide_feet_on_board_frac (share of glide-phase steps
+with >= 3 feet on the board), push_vel_tracking_error (mean |v_xy - command| in push phase,
+m/s), falls, mode_alignment (share of glide-phase steps in the dominant glide mode plus
+push-phase steps outside it; also per phase) and mean board cycles. Bad input prints one
+``error: ...`` line and exits with status 2.
+"""
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from dhal_jax.config_utils import ConfigError, check, replace_checked
+from dhal_jax.envs import robot
+
+SCENARIOS = ("ceramic", "carpet", "disturbance", "slope", "step", "uneven")
+DEFAULT_COMMAND = (1.0, 0.0)
+SUCCESS_DISTANCE = 5.0      # m (paper: "more than 5 meters")
+MIN_HOLD_STEPS = 5          # a board state counts once held this many control steps (0.1 s)
+FL = robot.LEGS.index("FL")
+RIGHT_FEET = [robot.LEGS.index("FR"), robot.LEGS.index("RR")]
+
+_SCENARIO_OVERRIDES = {
+    "ceramic": {},
+    "carpet": dict(randomize=True, randomize_friction=True, friction_range=(2.0, 2.0),
+                   randomize_rolling_force=True, rolling_force_range=(10.0, 10.0),
+                   randomize_mass=False, randomize_com=False, randomize_motor_strength=False,
+                   randomize_delay=False),
+    "disturbance": dict(push_robots=True, push_interval_s=3.0, push_max_vel=0.5),
+    "slope": dict(scene="slope"),
+    "step": dict(scene="step"),
+    "uneven": dict(scene="uneven"),
+}
+
+
+def parse_command(text: str) -> tuple:
+    """``"vx,yaw"`` -> (vx, yaw) floats; ConfigError naming the problem."""
+    parts = text.split(",")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        values = ()
+    check(len(values) == 2, f"--command must be 'vx,yaw' (two numbers), got {text!r}")
+    return values
+
+
+def scenario_config(base, scenario: str, seconds=None, cycle_period=None, command=DEFAULT_COMMAND):
+    """The EnvConfig of ``scenario`` on top of the policy's training config ``base``."""
+    check(scenario in SCENARIOS, f"unknown scenario {scenario!r}; choose one of "
+                                 f"{', '.join(SCENARIOS + ('all',))}")
+    seconds = base.episode_length_s if seconds is None else float(seconds)
+    check(seconds > 0, f"--seconds must be > 0, got {seconds}")
+    vx, yaw = (float(c) for c in command)
+    overrides = dict(randomize=False, push_robots=False, obs_noise=True,
+                     cmd_vx_range=(vx, vx), cmd_yaw_range=(yaw, yaw),
+                     cmd_resample_s=seconds + 1.0, episode_length_s=seconds,
+                     cycle_period_s=base.cycle_period_s if cycle_period is None else float(cycle_period))
+    overrides.update(_SCENARIO_OVERRIDES[scenario])
+    return replace_checked(base, **overrides)
+
+
+def _alive(done: np.ndarray) -> np.ndarray:
+    """Steps before (not including) the first ``done``; (N, T) bool."""
+    return np.cumsum(done > 0.5, axis=-1) == 0
+
+
+def _held_states(labels: np.ndarray, min_hold: int) -> list:
+    """Board states (+1 on, -1 off) held >= ``min_hold`` steps, consecutive repeats merged."""
+    out = []
+    start = 0
+    for i in range(1, len(labels) + 1):
+        if i == len(labels) or labels[i] != labels[start]:
+            if labels[start] != 0 and i - start >= min_hold and (not out or out[-1] != labels[start]):
+                out.append(int(labels[start]))
+            start = i
+    return out
+
+
+def board_cycles(on_board: np.ndarray, min_hold: int = MIN_HOLD_STEPS) -> int:
+    """Full board-down + board-up cycles in one episode's on-board flags (T, 4).
+
+    On = >= 3 feet on the deck (glide); off = both right feet (FR, RR) off it (push).
+    A cycle is a change on -> off -> on or off -> on -> off: ``transitions // 2``.
+    """
+    count = on_board.sum(-1)
+    off = (on_board[:, RIGHT_FEET] < 0.5).all(-1)
+    labels = np.where(count >= 3, 1, np.where(off, -1, 0))
+    return max(len(_held_states(labels, min_hold)) - 1, 0) // 2
+
+
+def episode_metrics(initial: dict, rec: dict) -> dict:
+    """Per-episode arrays (N,) of a rollout's records (``dhal_jax.rollout``, shapes (N, T, ...))."""
+    alive = _alive(rec["done"])
+    n = alive.shape[0]
+    xy = np.concatenate([initial["base_pos"][:, None, :2], rec["base_pos"][..., :2]], axis=1)
+    steps = np.linalg.norm(np.diff(xy, axis=1), axis=-1)
+    distance = np.sum(np.where(alive, steps, 0.0), axis=1)
+    first_done = np.argmax(rec["done"] > 0.5, axis=1)
+    ended = (rec["done"] > 0.5).any(axis=1)
+    failed = ended & (rec["truncation"][np.arange(n), first_done] < 0.5)
+    detached = np.any(alive & (rec["foot_board_contact"][..., FL] < 0.5), axis=1)
+    cycles = np.array([board_cycles(rec["foot_board_contact"][i][alive[i]]) for i in range(n)])
+    success = (cycles >= 1) & (distance > SUCCESS_DISTANCE) & ~failed & ~detached
+    return {"success": success, "distance": distance, "failed": failed, "detached": detached,
+            "cycles": cycles, "alive_steps": alive.sum(axis=1)}
+
+
+def _ratio(num, den) -> float | None:
+    return float(num) / float(den) if den else None
+
+
+def summarize(initial: dict, rec: dict) -> dict:
+    """Scenario summary (module docstring) of a rollout with one episode per env."""
+    ep = episode_metrics(initial, rec)
+    alive = _alive(rec["done"])
+    glide = alive & (rec["glide_indicator"] > 0.5)
+    push = alive & (rec["push_indicator"] > 0.5)
+    feet_on = rec["foot_board_contact"].sum(-1) >= 3
+    vel_err = np.linalg.norm(rec["base_linvel_body"][..., :2] - rec["command"][..., :2], axis=-1)
+    mode = rec["mode"]
+    num_modes = rec["mode_probs"].shape[-1]
+    dominant = int(np.argmax(np.bincount(mode[glide], minlength=num_modes))) if glide.any() else None
+    in_glide = (mode == dominant) if dominant is not None else np.zeros_like(glide)
+    glide_hits, push_hits = (glide & in_glide).sum(), (push & ~in_glide).sum()
+    return {
+        "success_rate": float(ep["success"].mean()),
+        "episodes": int(len(ep["success"])),
+        "mean_distance": float(ep["distance"].mean()),
+        "glide_feet_on_board_frac": _ratio((glide & feet_on).sum(), glide.sum()),
+        "push_vel_tracking_error": float(vel_err[push].mean()) if push.any() else None,
+        "falls": int(ep["failed"].sum()),
+        "detachments": int(ep["detached"].sum()),
+        "mean_board_cycles": float(ep["cycles"].mean()),
+        "mode_alignment": _ratio(glide_hits + push_hits, glide.sum() + push.sum()),
+        "mode_alignment_glide": _ratio(glide_hits, glide.sum()),
+        "mode_alignment_push": _ratio(push_hits, push.sum()),
+        "dominant_glide_mode": dominant,
+        "mean_episode_s": float(ep["alive_steps"].mean() * rec["time"][0, 0]),  # time[0] = dt
+    }
+
+
+def evaluate(params, learner_config, base_env_config, scenario: str, episodes: int = 10,
+             seed: int = 0, seconds=None, cycle_period=None, command=DEFAULT_COMMAND) -> dict:
+    """Summary of ``episodes`` deterministic episodes of ``scenario`` (one per env, in parallel)."""
+    from dhal_jax.rollout import cached_env, run_rollout
+
+    check(episodes >= 1, f"--episodes must be >= 1, got {episodes}")
+    cfg = scenario_config(base_env_config, scenario, seconds, cycle_period, command)
+    env = cached_env("skateboard", cfg)
+    initial, rec = run_rollout(env, params, learner_config, jax.random.PRNGKey(seed), episodes,
+                               cfg.episode_steps)
+    return summarize(initial, rec)
+
+
+def scenario_list(name: str) -> tuple:
+    if name == "all":
+        return SCENARIOS
+    check(name in SCENARIOS, f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS + ('all',))}")
+    return (name,)
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise ConfigError(message)
+
+
+def base_parser(prog: str, description: str) -> argparse.ArgumentParser:
+    """Options shared by eval, play and sim2sim: --seed, --cycle-period, --command."""
+    p = _Parser(prog=prog, description=description)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--cycle-period", type=float, default=None,
+                   help="T of the phase signal in s (default: the training value)")
+    p.add_argument("--command", default=",".join(str(c) for c in DEFAULT_COMMAND), help="vx,yaw")
+    return p
+
+
+def parser(prog: str = "python -m dhal_jax.eval") -> argparse.ArgumentParser:
+    p = base_parser(prog, "Evaluate a policy in the paper's scenarios (see the module docstring).")
+    p.add_argument("--checkpoint", required=True, help="run dir or checkpoint dir")
+    p.add_argument("--scenario", default="all", help=f"one of {', '.join(SCENARIOS)} or all")
+    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--seconds", type=float, default=None, help="episode length (default: training)")
+    p.add_argument("--out", default=None, help="write the JSON here too")
+    return p
+
+
+def load_skateboard_policy(path):
+    """``load_policy(path)``; ConfigError unless it is a skateboard policy."""
+    from dhal_jax.io.checkpoints import load_policy
+
+    policy = load_policy(path)
+    check(policy.env_name == "skateboard",
+          f"{path} holds a policy for env {policy.env_name!r}; the tools need a skateboard policy")
+    return policy
+
+
+def cli_errors():
+    """Exception types that the CLIs turn into one ``error:`` line (exit status 2)."""
+    from dhal_jax.io.checkpoints import CheckpointError
+
+    return (ConfigError, CheckpointError, ValueError, KeyError, OSError)
+
+
+def print_error(err: Exception) -> int:
+    """Print ``error: <first line>`` to stderr; returns the exit status 2."""
+    text = str(err).strip()
+    print(f"error: {text.splitlines()[0] if text else type(err).__name__}", file=sys.stderr)
+    return 2
+
+
+def write_json(results: dict, out) -> None:
+    """Print ``results`` as JSON and write them to ``out`` (if given)."""
+    text = json.dumps(results, indent=2)
+    print(text)
+    if out:
+        path = Path(out)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text + "\n")
+
+
+def main(argv=None) -> int:
+    try:
+        args = parser().parse_args(argv)
+        scenarios = scenario_list(args.scenario)
+        command = parse_command(args.command)
+        policy = load_skateboard_policy(args.checkpoint)
+        results = {s: evaluate(policy.params, policy.learner_config, policy.env_config, s,
+                               args.episodes, args.seed, args.seconds, args.cycle_period, command)
+                   for s in scenarios}
+    except cli_errors() as err:
+        return print_error(err)
+    write_json(results, args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

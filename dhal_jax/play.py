@@ -1,0 +1,94 @@
+"""Play a policy for one episode and write the rollout tools' outputs.
+
+    python -m dhal_jax.play --checkpoint RUN --seconds 10 --scenario ceramic \\
+        --cycle-period 4.0 --command 1.0,0.0 --seed 0 --out play/
+
+writes into ``--out``: ``rollout.mcap`` (Foxglove log, ``docs/tools.md``), ``rollout.mp4``
+(tracking camera with the mode LED bar), ``fig9_modes.png`` (joints over modes, paper Fig. 9),
+``fig6_prediction.png`` (predicted vs actual joints, Fig. 6), ``fig10_tsne.png`` (t-SNE of
+the actor's hidden layer, Fig. 10), and prints a JSON summary (the eval metrics of the
+episode and the file paths). Without ``--checkpoint`` it plays the shipped policy in
+``dhal_jax/assets/policy/``. Scenarios, command and cycle period are those of
+``dhal_jax.eval``. Bad input prints one ``error: ...`` line and exits with status 2.
+"""
+
+import json
+import sys
+from pathlib import Path
+
+import jax
+
+from dhal_jax.config_utils import ConfigError
+from dhal_jax.eval import (DEFAULT_COMMAND, SCENARIOS, base_parser, cli_errors,
+                           load_skateboard_policy, parse_command, print_error, scenario_config,
+                           summarize)
+from dhal_jax.io import plots
+from dhal_jax.io.mcap_log import write_rollout_mcap
+
+SHIPPED_POLICY = Path(__file__).resolve().parent / "assets" / "policy"
+OUTPUTS = ("rollout.mcap", "rollout.mp4", "fig9_modes.png", "fig6_prediction.png", "fig10_tsne.png")
+
+
+def play(params, learner_config, base_env_config, out_dir, seconds: float = 10.0,
+         scenario: str = "ceramic", cycle_period=None, command=DEFAULT_COMMAND, seed: int = 0,
+         video: bool = True, width: int = 640, height: int = 480) -> dict:
+    """One deterministic episode of ``scenario``; writes ``OUTPUTS`` into ``out_dir``."""
+    from dhal_jax.io.video import write_rollout_video
+    from dhal_jax.rollout import cached_env, episode, run_rollout
+
+    cfg = scenario_config(base_env_config, scenario, seconds, cycle_period, command)
+    env = cached_env("skateboard", cfg)
+    initial, rec = run_rollout(env, params, learner_config, jax.random.PRNGKey(seed), 1,
+                               cfg.episode_steps)
+    ep = episode(rec)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    k = learner_config.num_modes
+    files = {
+        "mcap": write_rollout_mcap(out / "rollout.mcap", ep),
+        "fig9": plots.plot_modes(out / "fig9_modes.png", ep["time"], ep["q"], ep["mode"], k),
+        "fig6": plots.plot_prediction(out / "fig6_prediction.png", ep["time"],
+                                      ep["predicted_dynamics"], ep["actual_dynamics"], ep["mode"]),
+        "fig10": plots.plot_tsne(out / "fig10_tsne.png", ep["hidden"], ep["mode"], k, seed=seed),
+    }
+    if video:
+        files["video"] = write_rollout_video(out / "rollout.mp4", env.mj_model, ep["qpos"],
+                                             ep["mode"], ep["mode_probs"], cfg.control_dt,
+                                             width=width, height=height)
+    summary = summarize(initial, rec)
+    summary["files"] = {name: str(path) for name, path in files.items()}
+    return summary
+
+
+def resolve_checkpoint(path) -> Path:
+    """``--checkpoint`` or the shipped policy; ConfigError if neither exists."""
+    if path is not None:
+        return Path(path)
+    if not SHIPPED_POLICY.exists():
+        raise ConfigError("no shipped policy yet; pass --checkpoint")
+    return SHIPPED_POLICY
+
+
+def main(argv=None) -> int:
+    p = base_parser("python -m dhal_jax.play",
+                    "Play one episode; write rollout.mcap/mp4 and the paper's figures.")
+    p.add_argument("--checkpoint", default=None, help="run dir (default: the shipped policy)")
+    p.add_argument("--scenario", default="ceramic", help=f"one of {', '.join(SCENARIOS)}")
+    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--out", default="play", help="output folder (default play/)")
+    p.add_argument("--no-video", action="store_true", help="skip rollout.mp4")
+    try:
+        args = p.parse_args(argv)
+        command = parse_command(args.command)
+        policy = load_skateboard_policy(resolve_checkpoint(args.checkpoint))
+        summary = play(policy.params, policy.learner_config, policy.env_config, args.out,
+                       args.seconds, args.scenario, args.cycle_period, command, args.seed,
+                       video=not args.no_video)
+    except cli_errors() as err:
+        return print_error(err)
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,127 @@
+"""Jitted deterministic rollouts of a policy in the skateboard world, recording every step.
+
+``run_rollout(env, params, cfg, key, num_envs, num_steps)`` resets ``num_envs`` envs, then
+runs ``num_steps`` control steps of the deployment policy (argmax mode, Beta mean; paper
+Sec. IV) inside one ``jit`` (``lax.scan`` over steps, ``vmap`` over envs) and returns numpy
+arrays with leading axes ``(num_envs, num_steps)``. Record ``t`` belongs to the transition
+from state ``t`` to ``t + 1``:
+
+- decision at state t: ``command``, ``mode``, ``mode_probs``, ``latent``, ``action``,
+  ``predicted_dynamics`` (the selected mode's decoder on its encoder mean: next clean frame
+  33 + free-foot contact probabilities 3, paper Eqs. 6-7), ``hidden`` (actor's last hidden
+  layer, the t-SNE input of Fig. 10);
+- outcome, state t + 1: ``actual_dynamics`` (``obs["dynamics"]``, before any auto-reset),
+  ``reward`` (glide, push, sim2real), ``done``, ``truncation``, ``phase`` and the glide/push
+  indicators, and the SimFrame-like pose: ``qpos``, ``base_pos``, ``base_quat``,
+  ``base_linvel_body``, ``deck_pos``, ``deck_quat``, ``q``, ``qd``, ``tau``, contacts
+  ``foot_board_contact``, ``foot_ground_contact``, ``wheel_contact``;
+- ``time``: (t + 1) x control_dt.
+
+Where an episode ended (``done``) the pose and contact fields are those of the fresh episode
+the env auto-reset to (the world keeps only reward/done/metrics/dynamics of the ended step).
+``initial`` holds the reset state's ``base_pos`` and ``qpos`` (shape ``(num_envs, ...)``).
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dhal_jax import learner as learner_lib
+from dhal_jax.envs import make
+from dhal_jax.envs.math import quat_rotate_inverse
+from dhal_jax.models.automaton import select_mode
+from dhal_jax.models.networks import DHALNetwork
+
+GROUPS = ("glide", "push", "sim2real")
+
+
+@functools.lru_cache(maxsize=8)
+def cached_env(name: str, config):
+    """``envs.make(name, **fields of config)``, one object per (name, config): shared compiles."""
+    return make(name, **{k: getattr(config, k) for k in config.__dataclass_fields__})
+
+
+def policy_extras(params, cfg, obs, mode) -> dict:
+    """Selected mode's predicted next clean frame + contact probabilities, and actor hidden."""
+    net = learner_lib.network(params, cfg)
+    variables = {"params": params.network}
+    history = obs["actor"]
+    onehot = jax.nn.one_hot(mode, cfg.num_modes)
+    mu, _ = net.apply(variables, history, method=DHALNetwork.encode)
+    frame_k, contact_k = net.apply(variables, mu, method=DHALNetwork.decode)
+    predicted = jnp.concatenate([select_mode(onehot, frame_k),
+                                 jax.nn.sigmoid(select_mode(onehot, contact_k))], axis=-1)
+    _, state = net.apply(variables, history, obs["critic"], onehot, method=DHALNetwork.policy,
+                         capture_intermediates=True, mutable=["intermediates"])
+    last = f"Dense_{len(cfg.actor_hidden) - 1}"
+    hidden = jax.nn.elu(state["intermediates"]["actor"]["MLP_0"][last]["__call__"][0])
+    return {"predicted_dynamics": predicted, "hidden": hidden}
+
+
+def _record(state, nxt, action, info, extras, t, dt) -> dict:
+    sim, contacts = nxt.info["sim"], nxt.info["contacts"]
+    rec = {
+        "time": jnp.full(nxt.done.shape, (t + 1).astype(jnp.float32) * dt),
+        "qpos": nxt.pipeline_state.qpos,
+        "base_pos": sim.base_pos, "base_quat": sim.base_quat,
+        "base_linvel_body": jax.vmap(quat_rotate_inverse)(sim.base_quat, sim.base_linvel),
+        "deck_pos": sim.deck_pos, "deck_quat": sim.deck_quat,
+        "q": sim.q, "qd": sim.qd, "tau": sim.tau,
+        "command": state.info["command"],
+        "phase": nxt.metrics["phase"], "glide_indicator": nxt.metrics["glide_indicator"],
+        "push_indicator": nxt.metrics["push_indicator"],
+        "mode": info["mode"], "mode_probs": info["mode_probs"], "latent": info["latent"],
+        "action": action, "actual_dynamics": nxt.obs["dynamics"],
+        "foot_board_contact": contacts.on_board, "foot_ground_contact": contacts.ground,
+        "wheel_contact": contacts.wheels,
+        "reward": jnp.stack([nxt.reward[g] for g in GROUPS], axis=-1),
+        "done": nxt.done, "truncation": nxt.info["truncation"],
+    }
+    rec.update(extras)
+    return rec
+
+
+def _scan_step(env, cfg, params, carry, t):
+    state, key = carry
+    obs = {"actor": state.obs["actor"], "critic": state.obs["critic"]}
+    action, info = learner_lib.act(params, obs, key, cfg, deterministic=True)
+    extras = policy_extras(params, cfg, obs, info["mode"])
+    nxt = jax.vmap(env.step)(state, action)
+    rec = _record(state, nxt, action, info, extras, t, env.config.control_dt)
+    return (nxt, key), rec
+
+
+def _rollout(env, cfg, num_envs, num_steps, params, key):
+    state = jax.vmap(env.reset)(jax.random.split(key, num_envs))
+    initial = {"base_pos": state.info["sim"].base_pos, "qpos": state.pipeline_state.qpos}
+    step = functools.partial(_scan_step, env, cfg, params)
+    _, recs = jax.lax.scan(step, (state, key), jnp.arange(num_steps))
+    recs = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), recs)   # (N, T, ...)
+    return initial, recs
+
+
+@functools.lru_cache(maxsize=16)
+def compiled_rollout(env, cfg, num_envs: int, num_steps: int):
+    """The jitted ``(params, key) -> (initial, records)`` for one env/learner/size (cached)."""
+    return jax.jit(functools.partial(_rollout, env, cfg, num_envs, num_steps))
+
+
+def run_rollout(env, params, cfg, key, num_envs: int = 1, num_steps: int | None = None):
+    """Deterministic rollout (module docstring); returns ``(initial, records)`` of numpy arrays."""
+    if num_steps is None:
+        num_steps = env.config.episode_steps
+    if num_envs < 1 or num_steps < 1:
+        raise ValueError(f"need num_envs >= 1 and num_steps >= 1, got {num_envs}, {num_steps}")
+    if params.obs_spec != env.obs_spec:
+        raise ValueError(f"policy was built for {params.obs_spec}, the env has {env.obs_spec}")
+    params = jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), params)
+    key = jnp.asarray(key)
+    fn = compiled_rollout(env, cfg, int(num_envs), int(num_steps))
+    return jax.device_get(fn(params, key))
+
+
+def episode(records: dict, index: int = 0) -> dict:
+    """Env ``index`` of a rollout: arrays with leading axis T (``mcap_log.ROLLOUT_FIELDS``...)."""
+    return {k: np.asarray(v[index]) for k, v in records.items()}

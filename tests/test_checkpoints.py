@@ -1,0 +1,134 @@
+"""Checkpoints: bit-exact resume, clear errors for missing/corrupt/mismatching checkpoints,
+the NaN stop, and ``load_policy`` (toy env; shares test_train's compiled chunk)."""
+
+import io
+import json
+import shutil
+
+import jax
+import numpy as np
+import pytest
+
+from dhal_jax import learner, train
+from dhal_jax.envs import make
+from dhal_jax.io.checkpoints import CheckpointError, check_layout, load_policy
+
+
+def toy_config(**overrides) -> train.TrainConfig:
+    return train.build_config("toy", {k: str(v) for k, v in overrides.items()})
+
+
+def records(run_dir):
+    return [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+def assert_trees_equal(a, b):
+    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
+    assert len(la) == len(lb)
+    for x, y in zip(la, lb):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """4 iterations straight, and 2 + resume (through the CLI parser) + 2."""
+    base = tmp_path_factory.mktemp("ckpt")
+    straight = train.run(toy_config(iterations=4, chunk=2), base / "straight", stream=io.StringIO())
+    train.run(toy_config(iterations=2, chunk=2), base / "split", stream=io.StringIO())
+    cfg, run_dir, resume = train.resolve_cli(["--resume", str(base / "split"), "iterations=4"])
+    assert resume and cfg == toy_config(iterations=4, chunk=2)
+    resumed = train.run(cfg, run_dir, resume=True, stream=io.StringIO())
+    return base, straight, resumed
+
+
+def test_resume_is_bit_exact(runs):
+    base, straight, resumed = runs
+    assert_trees_equal(straight, resumed)
+    timing = ("seconds", "env_steps_per_s")
+    strip = lambda rs: [{k: v for k, v in r.items() if k not in timing} for r in rs]
+    assert strip(records(base / "split")) == strip(records(base / "straight"))
+    assert sorted(int(p.name) for p in (base / "split" / "checkpoints").iterdir()) == [2, 4]
+
+
+def test_load_policy_gives_the_trained_parameters(runs):
+    base, straight, _ = runs
+    policy = load_policy(base / "straight")
+    assert policy.iteration == 4 and policy.env_name == "toy_hybrid"
+    assert_trees_equal(policy.params.network, straight.learner.params.network)
+    same = load_policy(base / "straight" / "checkpoints" / "4")
+    assert_trees_equal(same.params.network, policy.params.network)
+    env = make(policy.env_name, **train._fields(policy.env_config))
+    state = env.reset(jax.random.PRNGKey(0))
+    obs = {"actor": state.obs["actor"], "critic": state.obs["critic"]}
+    action, info = learner.act(policy.params, obs, jax.random.PRNGKey(1), policy.learner_config,
+                               deterministic=True)
+    assert action.shape == (env.obs_spec.action,) and np.all(np.isfinite(action))
+
+
+def _copy(runs, name):
+    base = runs[0]
+    dst = base / name
+    shutil.copytree(base / "straight", dst)
+    return dst
+
+
+def _main_error(capsys, argv) -> str:
+    assert train.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: "), err
+    return err[0]
+
+
+def test_missing_checkpoint_is_a_clear_error(runs, capsys):
+    run_dir = _copy(runs, "missing")
+    shutil.rmtree(run_dir / "checkpoints")
+    (run_dir / "checkpoints").mkdir()
+    assert "no checkpoint" in _main_error(capsys, ["--resume", str(run_dir)])
+    assert "no config.json" in _main_error(capsys, ["--resume", str(runs[0] / "nowhere")])
+    with pytest.raises(CheckpointError, match="no checkpoint"):
+        load_policy(run_dir)
+
+
+def test_corrupt_checkpoint_is_a_clear_error(runs, capsys):
+    run_dir = _copy(runs, "corrupt")
+    (run_dir / "checkpoints" / "4" / "meta" / "metadata").write_text("{not json")
+    assert "cannot read checkpoint" in _main_error(capsys, ["--resume", str(run_dir), "iterations=6"])
+    run_dir = _copy(runs, "corrupt_arrays")
+    for f in (run_dir / "checkpoints" / "4" / "train_state").rglob("*"):
+        if f.is_file() and f.parent.name == "d":
+            f.write_bytes(b"garbage")
+    assert "cannot read checkpoint" in _main_error(capsys, ["--resume", str(run_dir), "iterations=6"])
+    (run_dir / "config.json").write_text("{")
+    assert "corrupt" in _main_error(capsys, ["--resume", str(run_dir)])
+
+
+def test_config_mismatch_is_a_clear_error(runs, capsys):
+    run_dir = _copy(runs, "mismatch")
+    saved = json.loads((run_dir / "config.json").read_text())
+    saved["num_steps"] = 8
+    (run_dir / "config.json").write_text(json.dumps(saved))
+    before = (run_dir / "metrics.jsonl").read_text()
+    msg = _main_error(capsys, ["--resume", str(run_dir), "iterations=6"])
+    assert "does not match the checkpoint" in msg and "num_steps" in msg
+    assert (run_dir / "metrics.jsonl").read_text() == before       # nothing overwritten
+    msg = _main_error(capsys, ["--resume", str(_copy(runs, "fixed")), "num_envs=4"])
+    assert "cannot change 'num_envs'" in msg
+
+
+def test_layout_check_names_the_leaf():
+    saved = [[".a", [3], "float32"], [".b", [2, 2], "int32"]]
+    check_layout(saved, [list(x) for x in saved])
+    with pytest.raises(CheckpointError, match=r"\.b is int32\[2, 2\] in the checkpoint, int32\[2, 3\]"):
+        check_layout(saved, [[".a", [3], "float32"], [".b", [2, 3], "int32"]])
+
+
+def test_nan_stops_naming_the_iteration_and_keeps_last_good_checkpoint(tmp_path, capsys):
+    # 16 steps per iteration: the glide reward turns NaN at env step 40, i.e. in iteration 2
+    run_dir = tmp_path / "nan"
+    argv = ["--preset", "toy", "--out", str(run_dir), "iterations=6", "chunk=2",
+            "checkpoint_every=2", "env.nan_reward_after_steps=40", "tensorboard=false"]
+    assert train.main(argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "at iteration 2" in err[0] and "last good checkpoint: iteration 2" in err[0]
+    assert sorted(int(p.name) for p in (run_dir / "checkpoints").iterdir()) == [2]
+    assert [r["iteration"] for r in records(run_dir)] == [0, 1, 2]

@@ -1,0 +1,72 @@
+"""``python -m dhal_jax.train`` / ``bench train`` on bad input: exit 2, one ``error:`` line,
+nothing written. Plus one successful in-process CLI run (shares the toy compile)."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from dhal_jax import bench, train
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run_cli(*args, module="dhal_jax.train"):
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
+    return subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True,
+                          env=env, cwd=ROOT, timeout=120)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--preset", "nope"], "unknown preset 'nope'"),
+    (["--preset", "toy", "bogus=1"], "unknown key 'bogus'"),
+    (["--preset", "toy", "num_envs=0"], "num_envs must be > 0"),
+    (["--preset", "toy", "learner.num_modes=0"], "num_modes must be >= 1"),
+    (["--preset", "toy", "learner.learning_rate=-0.001"], "learning_rate must be > 0"),
+    (["--preset", "toy", "num_steps=abc"], "expected an integer"),
+    (["--resume", "no/such/run"], "no config.json"),
+])
+def test_bad_input_exits_2_with_one_line(tmp_path, args, message):
+    out = tmp_path / "run"
+    extra = ["--out", str(out)] if "--preset" in args else []
+    proc = run_cli(*args, *extra)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], lines
+    assert not out.exists()
+
+
+def test_existing_out_dir_is_not_overwritten(tmp_path):
+    out = tmp_path / "taken"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    proc = run_cli("--preset", "toy", "--out", str(out), "iterations=1")
+    assert proc.returncode == 2
+    assert "already exists" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
+    assert (out / "keep.txt").read_text() == "mine"
+
+
+def test_bench_train_rejects_bad_input():
+    proc = run_cli("train", "--preset", "toy", "num_envs=0", module="dhal_jax.bench")
+    assert proc.returncode == 2 and proc.stderr.strip() == "error: num_envs must be > 0, got 0"
+
+
+def test_cli_run_writes_a_run_dir(tmp_path, capsys):
+    out = tmp_path / "ok"
+    assert train.main(["--preset", "toy", "--out", str(out), "iterations=2", "chunk=2"]) == 0
+    assert json.loads((out / "config.json").read_text())["iterations"] == 2
+    assert (out / "checkpoints" / "2").is_dir()
+    assert "it 2/2" in capsys.readouterr().out
+
+
+def test_bench_train_reports_rates(capsys):
+    assert bench.main(["train", "--preset", "toy", "--iterations", "2"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    for key in ("train_env_steps_per_s", "iteration_s", "compile_s", "rollout_env_steps_per_s",
+                "learner_share"):
+        assert result[key] > 0, key
+    assert result["num_envs"] == 16 and "device_memory" in result

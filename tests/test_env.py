@@ -1,0 +1,192 @@
+"""The MJX skateboard env: shapes, jit + vmap, glide hold, timeout, NaN guard, DR, errors.
+
+One jitted ``vmap(step)`` over 2 envs is shared by all tests (the compile dominates).
+"""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dhal_jax.config_utils import ConfigError
+from dhal_jax.envs import make, robot
+from dhal_jax.envs.observations import CLEAN_SLICES, CRITIC_SLICES, FRAME_SLICES
+from dhal_jax.envs.randomization import DRParams
+from dhal_jax.envs.skateboard import SkateboardEnv
+
+N_RESET = 16
+GLIDE_ACTION = (robot.GLIDE_POSE - robot.DEFAULT_POSE) / robot.ACTION_SCALE
+
+
+@pytest.fixture(scope="module")
+def env():
+    return make("skateboard", obs_noise=False)
+
+
+@pytest.fixture(scope="module")
+def reset_fn(env):
+    return jax.jit(jax.vmap(env.reset))
+
+
+@pytest.fixture(scope="module")
+def step_fn(env):
+    return jax.jit(jax.vmap(env.step))
+
+
+@pytest.fixture(scope="module")
+def resets(reset_fn):
+    """N_RESET fresh envs (reset is cheap; the step batch takes 2 of them)."""
+    return reset_fn(jax.random.split(jax.random.PRNGKey(0), N_RESET))
+
+
+def take(tree, idx):
+    return jax.tree.map(lambda x: x[np.asarray(idx)], tree)
+
+
+def is_glide(states):
+    """Envs that started in the glide keyframe (FR foot on the deck)."""
+    return np.asarray(states.info["contacts"].on_board[:, robot.LEGS.index("FR")]) > 0.5
+
+
+@pytest.fixture(scope="module")
+def pair(resets):
+    """Two envs: one glide start and one push start."""
+    glide = is_glide(resets)
+    assert glide.any() and (~glide).any()
+    return take(resets, [int(np.argmax(glide)), int(np.argmax(~glide))])
+
+
+def test_reset_and_step_match_obs_spec(env, pair, step_fn):
+    spec = env.obs_spec
+    out = step_fn(pair, jnp.zeros((2, 12)))
+    for state in (pair, out):
+        assert state.obs["actor"].shape == (2, spec.history, spec.frame)
+        assert state.obs["critic"].shape == (2, spec.critic)
+        assert state.obs["dynamics"].shape == (2, spec.dynamics + spec.contacts)
+        assert state.info["terminal_critic"].shape == (2, spec.critic)
+        assert set(state.reward) == {"glide", "push", "sim2real"}
+        assert all(v.shape == (2,) for v in state.metrics.values())
+        assert state.done.shape == (2,) and state.done.dtype == jnp.float32
+    # the step returns exactly the reset's pytree (a scan carry)
+    same = jax.tree.map(lambda a, b: a.shape == b.shape and a.dtype == b.dtype, pair, out)
+    assert jax.tree.structure(pair) == jax.tree.structure(out) and all(jax.tree.leaves(same))
+    for name in ("glide/feet_on_board", "push/lin_vel", "sim2real/torques", "phase", "nan_reset",
+                 "episode_length", "glide_indicator", "push_indicator"):
+        assert name in out.metrics
+    assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(out.obs))
+
+
+def test_reset_poses(resets):
+    glide = is_glide(resets)
+    contacts = resets.info["contacts"]
+    assert 0.2 < glide.mean() < 0.8
+    assert np.all(np.asarray(contacts.on_board)[glide] == 1.0)
+    assert np.all(np.asarray(contacts.wheels) == 1.0)
+    ground = np.asarray(contacts.ground)[~glide]
+    assert np.all(ground[:, [robot.LEGS.index("FR"), robot.LEGS.index("RR")]] == 1.0)
+    assert np.all(np.asarray(resets.done) == 0.0)
+
+
+def test_glide_pose_is_held_on_the_board(pair, step_fn):
+    """MJX (solver iterations 4): holding the glide pose keeps the feet on the deck, 1 s."""
+    state = take(pair, [0, 0])
+    action = jnp.tile(jnp.asarray(GLIDE_ACTION), (2, 1))
+    for _ in range(50):
+        state = step_fn(state, action)
+        assert not np.any(np.asarray(state.done))
+    contacts = state.info["contacts"]
+    assert np.all(np.asarray(contacts.on_board) == 1.0)
+    assert np.all(np.asarray(contacts.wheels) == 1.0)
+    assert np.all(np.asarray(state.info["sim"].base_pos[:, 2]) > 0.22)
+    assert np.all(np.asarray(state.metrics["episode_length"]) == 50)
+    assert np.all(np.asarray(state.reward["glide"]) > 0.0)
+
+
+def test_timeout_sets_done_and_truncation_and_resets(env, pair, step_fn):
+    last = env.config.episode_steps - 1
+    info = dict(pair.info, step=jnp.array([last, 0], jnp.int32))
+    out = step_fn(pair.replace(info=info), jnp.zeros((2, 12)))
+    np.testing.assert_array_equal(np.asarray(out.done), [1.0, 0.0])
+    np.testing.assert_array_equal(np.asarray(out.info["truncation"]), [1.0, 0.0])
+    np.testing.assert_array_equal(np.asarray(out.metrics["episode_length"]), [last + 1, 1])
+    np.testing.assert_array_equal(np.asarray(out.info["step"]), [0, 1])
+    # the ended env restarts from a keyframe; its dynamics target is still the pre-reset frame
+    assert not np.allclose(out.obs["actor"][0], pair.obs["actor"][0])
+    assert np.allclose(out.obs["dynamics"][0, CLEAN_SLICES["q"]],
+                       out.info["terminal_critic"][0, CRITIC_SLICES["clean_frame"]][CLEAN_SLICES["q"]])
+
+
+def test_nan_in_one_env_resets_only_that_env(pair, step_fn):
+    qvel = pair.pipeline_state.qvel.at[0, 0].set(jnp.nan)
+    out = step_fn(pair.replace(pipeline_state=pair.pipeline_state.replace(qvel=qvel)), jnp.zeros((2, 12)))
+    np.testing.assert_array_equal(np.asarray(out.metrics["nan_reset"]), [1.0, 0.0])
+    np.testing.assert_array_equal(np.asarray(out.done), [1.0, 0.0])
+    np.testing.assert_array_equal(np.asarray(out.info["step"]), [0, 1])
+    for tree in (out.obs, out.reward, out.metrics, out.info["terminal_critic"]):
+        assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(tree))
+    assert np.isfinite(np.asarray(out.pipeline_state.qvel)).all()
+
+
+def test_noise_off_actor_frame_equals_clean_frame(pair, step_fn):
+    out = step_fn(pair, jnp.zeros((2, 12)))
+    frame = np.asarray(out.obs["actor"][:, -1])
+    clean = np.asarray(out.obs["critic"][:, CRITIC_SLICES["clean_frame"]])
+    for name in ("euler", "angvel", "gravity", "q", "qd"):
+        np.testing.assert_allclose(frame[:, FRAME_SLICES[name]], clean[:, CLEAN_SLICES[name]], atol=1e-6)
+    again = step_fn(pair, jnp.zeros((2, 12)))
+    np.testing.assert_array_equal(np.asarray(again.obs["actor"]), np.asarray(out.obs["actor"]))
+
+
+def test_noisy_reset_and_domain_randomisation():
+    env = make("skateboard")
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(1), 4))
+    frame = np.asarray(states.obs["actor"][:, -1])
+    clean = np.asarray(states.obs["critic"][:, CRITIC_SLICES["clean_frame"]])
+    assert not np.allclose(frame[:, FRAME_SLICES["q"]], clean[:, CLEAN_SLICES["q"]])
+    dr, cfg = states.info["dr"], env.config
+    ranges = {"friction": cfg.friction_range, "added_mass": cfg.added_mass_range,
+              "kp_scale": cfg.motor_strength_range, "kd_scale": cfg.motor_strength_range,
+              "rolling_force": cfg.rolling_force_range}
+    for name, (lo, hi) in ranges.items():
+        value = np.asarray(getattr(dr, name))
+        assert np.all((value >= lo) & (value <= hi)), name
+        assert np.unique(value.reshape(4, -1)[:, 0]).size == 4, f"{name} equal across envs"
+    lo, hi = cfg.delay_substeps_range
+    assert np.all((np.asarray(dr.delay_substeps) >= lo) & (np.asarray(dr.delay_substeps) <= hi))
+
+
+def test_env_model_applies_domain_randomisation(env):
+    dr = DRParams(friction=jnp.float32(1.7), added_mass=jnp.float32(2.0),
+                  com_offset=jnp.array([0.01, -0.02, 0.0]), kp_scale=jnp.full(12, 1.1),
+                  kd_scale=jnp.full(12, 0.9), delay_substeps=jnp.int32(2), rolling_force=jnp.float32(12.0))
+    m, trunk = env.env_model(dr), env.idx.trunk
+    np.testing.assert_allclose(m.actuator_gainprm[:, 0], 44.0, rtol=1e-6)
+    np.testing.assert_allclose(m.actuator_biasprm[:, 1], -44.0, rtol=1e-6)
+    np.testing.assert_allclose(m.actuator_biasprm[:, 2], -0.9, rtol=1e-6)
+    np.testing.assert_allclose(m.pair_friction[:, :2], 1.7)
+    assert float(m.body_mass[trunk]) == pytest.approx(6.204 + 2.0)
+    np.testing.assert_allclose(m.body_ipos[trunk] - env.model.body_ipos[trunk], [0.01, -0.02, 0.0], atol=1e-7)
+
+
+def test_every_scene_builds_for_mjx():
+    for scene in ("slope", "step", "uneven"):
+        env = SkateboardEnv(dataclasses.replace(make("skateboard").config, scene=scene))
+        assert env.idx.force_other.shape[1] == env.mj_model.ngeom
+
+
+def test_bad_input_gives_clear_errors(env, pair):
+    with pytest.raises(ValueError, match="unknown env 'nope'.*skateboard"):
+        make("nope")
+    with pytest.raises(ValueError, match="unknown env 'toy_nope'"):
+        make("toy_nope")
+    with pytest.raises(ConfigError, match="unknown EnvConfig key 'bogus'"):
+        make("skateboard", bogus=1)
+    with pytest.raises(ConfigError, match="sim_dt"):
+        make("skateboard", sim_dt=-0.01)
+    with pytest.raises(ConfigError, match="unknown scene"):
+        make("skateboard", scene="moon")
+    one = take(pair, 0)
+    with pytest.raises(ValueError, match=r"action must have shape \(12,\)"):
+        env.step(one, jnp.zeros(11))

@@ -1,0 +1,164 @@
+"""Physics of the MJCF models (plain C MuJoCo: fast, no compile).
+
+The board coasts on its wheels and stops with them locked, the trucks spring back, the FL
+foot stays on its ball joint, the keyframes hold their poses (glide: four feet on the deck,
+four wheels on the ground; push: right feet on the ground), the board rolls over the step,
+and the model's numbers are the robot constants of dhal_jax.envs.robot.
+"""
+
+import mujoco
+import numpy as np
+import pytest
+
+from dhal_jax import MJCF_DIR
+from dhal_jax.envs import robot
+from dhal_jax.envs.config import SCENES
+
+DT = 0.005
+
+
+def load(name):
+    return mujoco.MjModel.from_xml_path(str(MJCF_DIR / name))
+
+
+def run(m, d, seconds, each=None):
+    for i in range(int(round(seconds / m.opt.timestep))):
+        if each is not None:
+            each(i, d)
+        mujoco.mj_step(m, d)
+
+
+def coast_distance(m, v0=2.0, seconds=2.0):
+    """Distance the lone board rolls in ``seconds`` after a push to ``v0`` along +x."""
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    d.qvel[0] = v0
+    run(m, d, seconds)
+    return d
+
+
+def keyframe(m, name):
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, m.key(name).id)
+    mujoco.mj_forward(m, d)
+    return d
+
+
+def contact_pairs(m, d):
+    names = set()
+    for c in d.contact[:d.ncon]:
+        names.add(frozenset((m.geom(c.geom1).name, m.geom(c.geom2).name)))
+    return names
+
+
+def deck_frame_offsets(m, d):
+    """Feet minus their deck markers, in the deck frame (4, 3)."""
+    rot = d.xmat[m.body("deck").id].reshape(3, 3)
+    feet = np.stack([d.geom_xpos[m.geom(g).id] for g in robot.FOOT_GEOMS])
+    targets = np.stack([d.site_xpos[m.site(s).id] for s in robot.TARGET_SITES])
+    return (feet - targets) @ rot
+
+
+@pytest.fixture(scope="module")
+def flat():
+    return load("scene_flat.xml")
+
+
+def test_board_coasts_upright_and_locked_wheels_stop_it():
+    m = load("board_alone.xml")
+    d = coast_distance(m)
+    deck_up = d.xmat[m.body("deck").id].reshape(3, 3)[:, 2]
+    assert d.qpos[0] > 2.0, f"free board rolled only {d.qpos[0]:.2f} m"
+    assert deck_up[2] > 0.999 and abs(d.qpos[2] - 0.125) < 0.005
+    locked = load("board_alone.xml")
+    for wheel in robot.WHEEL_GEOMS:
+        locked.dof_damping[locked.jnt_dofadr[locked.joint(wheel).id]] = 1e5
+    d_locked = coast_distance(locked)
+    assert d_locked.qpos[0] < 0.25 * d.qpos[0], "locked wheels should stop the board"
+
+
+@pytest.mark.parametrize("truck", ["front_truck", "rear_truck"])
+def test_tilted_truck_springs_back(truck):
+    m = load("board_alone.xml")
+    d = mujoco.MjData(m)
+    adr = m.jnt_qposadr[m.joint(truck).id]
+    d.qpos[adr] = 0.05
+    run(m, d, 0.5)
+    assert abs(d.qpos[adr]) < 0.003
+    assert np.ptp(m.jnt_range[m.joint(truck).id]) == pytest.approx(0.1)
+
+
+def test_fl_foot_stays_on_deck_under_random_actions(flat):
+    m = flat
+    d = keyframe(m, "glide")
+    rng = np.random.default_rng(0)
+    fl_foot, deck = m.geom("FL_foot").id, m.body("deck").id
+    gaps = []
+
+    def random_targets(i, d):
+        if i % 4 == 0:
+            d.ctrl[:] = robot.DEFAULT_POSE + robot.ACTION_SCALE * rng.uniform(-3, 3, 12)
+        gaps.append(np.linalg.norm(d.geom_xpos[fl_foot] - d.xpos[deck]))
+
+    run(m, d, 1.0, random_targets)
+    assert max(gaps) < 1e-6
+
+
+@pytest.mark.parametrize("scene", SCENES)
+def test_glide_keyframe_holds_pose_on_the_board(scene):
+    m = load(f"scene_{scene}.xml")
+    d = keyframe(m, "glide")
+    np.testing.assert_allclose(d.ctrl, robot.GLIDE_POSE, atol=1e-6)
+    run(m, d, 1.5)
+    pairs = contact_pairs(m, d)
+    for wheel in robot.WHEEL_GEOMS:
+        assert frozenset((wheel, "floor")) in pairs, f"{wheel} left the ground"
+    for leg in robot.FREE_FEET:
+        assert frozenset((f"{leg}_foot", "deck")) in pairs, f"{leg} foot left the deck"
+    offsets = deck_frame_offsets(m, d)
+    assert np.all(np.linalg.norm(offsets[:, :2], axis=1) < 0.06), offsets
+    assert d.xpos[m.body("trunk").id][2] > 0.24
+    assert d.xmat[m.body("trunk").id][8] > 0.99
+
+
+def test_push_keyframe_stands_with_right_feet_on_ground(flat):
+    m = flat
+    d = keyframe(m, "push")
+    np.testing.assert_allclose(d.ctrl, robot.DEFAULT_POSE, atol=1e-6)
+    run(m, d, 1.5)
+    pairs = contact_pairs(m, d)
+    assert frozenset(("FR_foot", "floor")) in pairs and frozenset(("RR_foot", "floor")) in pairs
+    assert frozenset(("RL_foot", "deck")) in pairs
+    assert d.xpos[m.body("trunk").id][2] > 0.2
+    assert d.xmat[m.body("trunk").id][8] > 0.99
+
+
+def test_board_rolls_over_the_step():
+    m = load("scene_step.xml")
+    d = keyframe(m, "glide")
+    d.qvel[0] = 1.5
+    deck = m.body("deck").id
+    run(m, d, 2.0)
+    step_top = 2 * m.geom_size[m.geom("step").id][2]
+    assert d.xpos[deck][0] > 1.0 + 0.6, "board did not get past the step"
+    assert d.xpos[deck][2] == pytest.approx(0.125 + step_top, abs=0.01)
+    assert d.xmat[m.body("trunk").id][8] > 0.99
+
+
+def test_model_numbers_match_robot_constants(flat):
+    m = flat
+    jids = [m.joint(n).id for n in robot.JOINT_NAMES]
+    np.testing.assert_allclose(m.jnt_range[jids, 0], robot.JOINT_LOWER, atol=1e-6)
+    np.testing.assert_allclose(m.jnt_range[jids, 1], robot.JOINT_UPPER, atol=1e-6)
+    assert [m.joint(m.actuator_trnid[i, 0]).name for i in range(m.nu)] == list(robot.JOINT_NAMES)
+    np.testing.assert_allclose(m.actuator_forcerange[:, 1], robot.TORQUE_LIMIT, atol=1e-6)
+    np.testing.assert_allclose(m.actuator_gainprm[:, 0], robot.KP)
+    np.testing.assert_allclose(m.actuator_biasprm[:, 2], -robot.KD)
+    assert m.body_mass[m.body("trunk").id] == pytest.approx(6.204)
+    assert m.body_subtreemass[m.body("deck").id] == pytest.approx(1.0 + 2 * 0.5 + 4 * 0.2)
+    assert m.opt.timestep == DT
+    for leg, offset in zip(robot.LEGS, robot.TARGET_OFFSETS):
+        np.testing.assert_allclose(m.site_pos[m.site(f"target_{leg}").id], offset, atol=1e-6)
+    wheel_ids = [m.geom(w).id for w in robot.WHEEL_GEOMS]
+    assert all(m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE for g in wheel_ids)
+    assert np.all(m.geom_contype == 0) and np.all(m.geom_conaffinity == 0), "contacts must be explicit pairs"

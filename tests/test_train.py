@@ -1,0 +1,106 @@
+"""Trainer tests on the toy env (CPU, tiny sizes).
+
+All runs here use the ``toy`` preset with the same core config, so they share one compiled
+2-iteration chunk (``train.get_trainer`` caches it per config).
+"""
+
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+
+from dhal_jax import train
+from dhal_jax.config_utils import ConfigError, to_dict
+
+GROUPS = ("glide", "push", "sim2real")
+DOCUMENTED_KEYS = (
+    "iteration", "env_steps", "env_steps_per_s", "seconds", "reward/total", "nan_reset",
+    "episode/count", "phase", "glide_indicator", "push_indicator",
+    "glide/on_board", "glide/speed", "push/tracking", "push/contact", "sim2real/alive",
+    "learner/policy_loss", "learner/entropy", "learner/approx_kl", "learner/lr",
+    "learner/dynamics/mse", "learner/mode_entropy", "learner/mode_usage/0",
+    *(f"reward/{g}" for g in GROUPS), *(f"learner/value_loss/{g}" for g in GROUPS),
+)
+
+
+def toy_config(**overrides) -> train.TrainConfig:
+    return train.build_config("toy", {k: str(v) for k, v in overrides.items()})
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("train") / "toy"
+    cfg = toy_config(iterations=4, chunk=2)
+    out = io.StringIO()
+    ts = train.run(cfg, run_dir, stream=out)
+    records = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    return cfg, run_dir, ts, records, out.getvalue()
+
+
+def test_run_dir_holds_config_checkpoint_metrics_tensorboard(short_run):
+    cfg, run_dir, ts, records, _ = short_run
+    assert json.loads((run_dir / "config.json").read_text()) == to_dict(cfg)
+    assert train.config_from_dict(to_dict(cfg)) == cfg
+    assert (run_dir / "checkpoints" / "4").is_dir()
+    assert any((run_dir / "tb").iterdir())
+    assert [r["iteration"] for r in records] == [0, 1, 2, 3]
+    assert int(ts.iteration) == 4
+
+
+def test_metrics_have_documented_keys_and_finite_values(short_run):
+    cfg, _, _, records, _ = short_run
+    for r in records:
+        missing = [k for k in DOCUMENTED_KEYS if k not in r]
+        assert not missing, missing
+        assert all(math.isfinite(v) for v in r.values() if isinstance(v, float))
+        assert r["env_steps"] == (r["iteration"] + 1) * cfg.num_envs * cfg.num_steps
+        assert r["reward/total"] == pytest.approx(sum(r[f"reward/{g}"] for g in GROUPS))
+        # glide and push terms are all >= 0, so clipping leaves their group totals intact
+        for g in ("glide", "push"):
+            terms = sum(v for k, v in r.items() if k.startswith(f"{g}/"))
+            assert r[f"reward/{g}"] == pytest.approx(terms, rel=1e-5, abs=1e-7)
+        assert r["nan_reset"] == 0
+
+
+def test_episode_statistics_count_each_timeout_once(short_run):
+    cfg, _, _, records, _ = short_run
+    # 4 x 16 steps, episodes of 50 steps: every env times out once, in iteration 3 (steps 49-64)
+    assert cfg.env.episode_steps == 50 and cfg.num_steps == 16
+    assert [r["episode/count"] for r in records] == [0, 0, 0, cfg.num_envs]
+    last = records[3]
+    assert last["episode/length"] == pytest.approx(50.0)
+    assert last["episode/return"] == pytest.approx(sum(last[f"episode/return_{g}"] for g in GROUPS))
+    # per-step group rewards of iterations 0-2 (48 of the 50 steps) bound the return from below
+    partial = sum(r["reward/total"] for r in records[:3]) * cfg.num_steps
+    assert last["episode/return"] >= partial * 0.999
+
+
+def test_progress_line_reports_iteration_and_eta(short_run):
+    *_, text = short_run
+    lines = text.strip().splitlines()
+    assert len(lines) == 2
+    assert lines[-1].startswith("it 4/4 |") and "steps/s" in lines[-1] and "ETA" in lines[-1]
+    assert "glide" in lines[-1] and "ep len 50" in lines[-1]
+
+
+def test_overrides_reach_nested_configs():
+    cfg = toy_config(num_envs=8, **{"env.episode_steps": 30, "learner.num_modes": 1,
+                                    "learner.actor_hidden": "16,16"})
+    assert (cfg.num_envs, cfg.env.episode_steps, cfg.learner.num_modes) == (8, 30, 1)
+    assert cfg.learner.actor_hidden == (16, 16)
+    with pytest.raises(ConfigError, match="unknown key 'learner.nope'"):
+        toy_config(**{"learner.nope": 1})
+    with pytest.raises(ConfigError, match="divisible"):
+        toy_config(num_envs=9, devices=2)
+
+
+def test_short_training_improves_the_return(tmp_path):
+    """Learning test: the toy's reward per step rises over 40 iterations (10k env steps)."""
+    cfg = toy_config(iterations=40, chunk=2, checkpoint_every=40, tensorboard="false")
+    train.run(cfg, tmp_path / "learn", stream=io.StringIO())
+    records = [json.loads(line) for line in (tmp_path / "learn" / "metrics.jsonl").read_text().splitlines()]
+    reward = np.array([r["reward/total"] for r in records])
+    first, last = reward[:6].mean(), reward[-6:].mean()
+    assert last > first * 1.3, (first, last)
