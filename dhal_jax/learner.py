@@ -65,6 +65,7 @@ class LearnerConfig:
     contact_coef: float = 0.8
     mode_entropy_coef: float = 0.01         # H(p) is minimised
     dynamics_lr: float = 1e-3
+    mode_balance_coef: float = 0.0         # not in the paper: + coef x (log K - H(batch-mean p))
     mode_gating: str = "loss"               # "output": gate decoder outputs (eq. 7); see dynamics_loss
     # --- actor and critics ---
     actor_hidden: tuple = (512, 256, 128)
@@ -357,11 +358,19 @@ def dynamics_loss(params: Params, history: jax.Array, target: jax.Array, key: ja
     entropy = mode_entropy(logits)
     mse, bce, kl, entropy = (jnp.mean(x) for x in (mse, bce, kl, entropy))
     loss = mse + cfg.contact_coef * bce + cfg.vae_beta * kl + cfg.mode_entropy_coef * entropy
+    if cfg.mode_balance_coef:
+        loss = loss + cfg.mode_balance_coef * mode_imbalance(logits)
     usage = jnp.mean(greedy_mode(logits).reshape(-1, cfg.num_modes), axis=0)
     metrics = {"dynamics/mse": mse, "dynamics/bce": bce, "dynamics/kl": kl, "mode_entropy": entropy}
     for i in range(cfg.num_modes):
         metrics[f"mode_usage/{i}"] = usage[i]
     return loss, metrics
+
+
+def mode_imbalance(logits: jax.Array) -> jax.Array:
+    """log K - H(mean p over the batch): 0 when the modes are used equally on average."""
+    mean_p = jnp.mean(jax.nn.softmax(logits, axis=-1).reshape(-1, logits.shape[-1]), axis=0)
+    return jnp.log(logits.shape[-1]) + jnp.sum(mean_p * jnp.log(mean_p + 1e-12))
 
 
 def _apply_updates(network_params: dict, updates: dict) -> dict:

@@ -62,6 +62,21 @@ def state_specs(ts):
                          for f in dataclasses.fields(ts)})
 
 
+def _varying(x) -> frozenset:
+    """Mesh axes along which ``x`` (a traced value) differs between devices."""
+    return jax.typeof(x).manual_axis_type.varying
+
+
+def match_varying(new, old):
+    """Mark leaves of ``new`` device-varying where ``old``'s are, so a ``lax.scan`` carry keeps
+    its type under ``shard_map`` (an env may return constants, e.g. a fixed reward term).
+    Outside ``shard_map`` nothing varies and this is the identity."""
+    def fix(n, o):
+        missing = tuple(sorted(_varying(o) - _varying(n)))
+        return jax.lax.pcast(n, missing, to="varying") if missing else n
+    return jax.tree.map(fix, new, old)
+
+
 def _is_spec(x) -> bool:
     return isinstance(x, P)
 

@@ -19,7 +19,8 @@ from state ``t`` to ``t + 1``:
 
 Where an episode ended (``done``) the pose and contact fields are those of the fresh episode
 the env auto-reset to (the world keeps only reward/done/metrics/dynamics of the ended step).
-``initial`` holds the reset state's ``base_pos`` and ``qpos`` (shape ``(num_envs, ...)``).
+``initial`` holds the reset state's ``base_pos``, ``qpos`` and SimFrame ``sim`` (leading axis
+``num_envs``).
 """
 
 import functools
@@ -95,7 +96,8 @@ def _scan_step(env, cfg, params, carry, t):
 
 def _rollout(env, cfg, num_envs, num_steps, params, key):
     state = jax.vmap(env.reset)(jax.random.split(key, num_envs))
-    initial = {"base_pos": state.info["sim"].base_pos, "qpos": state.pipeline_state.qpos}
+    initial = {"base_pos": state.info["sim"].base_pos, "qpos": state.pipeline_state.qpos,
+               "sim": state.info["sim"]}
     step = functools.partial(_scan_step, env, cfg, params)
     _, recs = jax.lax.scan(step, (state, key), jnp.arange(num_steps))
     recs = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), recs)   # (N, T, ...)
@@ -116,8 +118,9 @@ def run_rollout(env, params, cfg, key, num_envs: int = 1, num_steps: int | None 
         raise ValueError(f"need num_envs >= 1 and num_steps >= 1, got {num_envs}, {num_steps}")
     if params.obs_spec != env.obs_spec:
         raise ValueError(f"policy was built for {params.obs_spec}, the env has {env.obs_spec}")
-    params = jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), params)
-    key = jnp.asarray(key)
+    # Same avals and uncommitted placement for fresh and restored parameters: one compile.
+    params = jax.tree.map(lambda x: jnp.asarray(np.asarray(x, np.float32)), params)
+    key = jnp.asarray(np.asarray(key))
     fn = compiled_rollout(env, cfg, int(num_envs), int(num_steps))
     return jax.device_get(fn(params, key))
 

@@ -260,7 +260,7 @@ def rollout_step(params, k_roll, env_ids, env, lcfg, carry, t):
     keys = env_keys(jax.random.fold_in(k_roll, t), env_ids)
     obs = {"actor": env_state.obs["actor"], "critic": env_state.obs["critic"]}
     action, info = jax.vmap(learner_lib.act, in_axes=(None, 0, 0, None))(params, obs, keys, lcfg)
-    nxt = jax.vmap(env.step)(env_state, action)
+    nxt = parallel.match_varying(jax.vmap(env.step)(env_state, action), env_state)
     reward = _stack_groups(nxt.reward)
     done = nxt.done
     ep_ret = ep_ret + reward
@@ -340,7 +340,7 @@ class Trainer:
         return self.placement.put(init_train_state(self.cfg, self.env))
 
     def abstract_state(self) -> TrainState:
-        shapes = jax.eval_shape(init_train_state, self.cfg, self.env)
+        shapes = jax.eval_shape(functools.partial(init_train_state, self.cfg, self.env))
         return self.placement.abstract(shapes)
 
     def _chunk_fn(self, ts: TrainState, length: int):
@@ -433,9 +433,11 @@ class TrainingDiverged(RuntimeError):
     """A loss or reward became NaN/inf; the message names the iteration."""
 
 
-def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=sys.stdout) -> TrainState:
-    """Train ``cfg`` in ``run_dir`` (new, or resumed from its latest checkpoint)."""
+def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=None) -> TrainState:
+    """Train ``cfg`` in ``run_dir`` (new, or resumed from its latest checkpoint); progress
+    lines go to ``stream`` (default stdout)."""
     run_dir = Path(run_dir)
+    stream = sys.stdout if stream is None else stream
     trainer = get_trainer(cfg)
     if not resume:
         run_dir.mkdir(parents=True, exist_ok=False)
@@ -544,8 +546,8 @@ def resolve_cli(argv) -> tuple:
             saved = json.loads(path.read_text())
         except json.JSONDecodeError as e:
             raise CheckpointError(f"corrupt {path}: {e}") from None
-        fixed = [k for k in overrides if k not in RESUMABLE]
-        check(not fixed, f"cannot change {fixed[0]!r} when resuming (allowed: {', '.join(RESUMABLE)})")
+        for key in overrides:
+            check(key in RESUMABLE, f"cannot change {key!r} when resuming (allowed: {', '.join(RESUMABLE)})")
         cfg = apply_overrides(config_from_dict(saved), dict(overrides, devices=str(devices)))
         return cfg, run_dir, True
     preset = args.preset or "paper"
@@ -555,20 +557,30 @@ def resolve_cli(argv) -> tuple:
     return cfg, run_dir, False
 
 
+def _fail(message, code: int) -> int:
+    print(f"error: {message}", file=sys.stderr)
+    return code
+
+
 def main(argv=None) -> int:
-    parallel.maybe_initialize_distributed()
     try:
+        parallel.maybe_initialize_distributed()
         cfg, run_dir, resume = resolve_cli(sys.argv[1:] if argv is None else argv)
-        print(f"run dir {run_dir} | preset {cfg.preset} | env {cfg.env_name} | "
-              f"{cfg.num_envs} envs x {cfg.num_steps} steps | {cfg.iterations} iterations | "
-              f"{cfg.devices} device(s)", flush=True)
-        run(cfg, run_dir, resume=resume)
     except (ConfigError, CheckpointError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return _fail(e, 2)
+    print(f"run dir {run_dir} | preset {cfg.preset} | env {cfg.env_name} | "
+          f"{cfg.num_envs} envs x {cfg.num_steps} steps | {cfg.iterations} iterations | "
+          f"{cfg.devices} device(s)", flush=True)
+    try:
+        run(cfg, run_dir, resume=resume)
+    except (ConfigError, CheckpointError) as e:     # a checkpoint that cannot be resumed
+        return _fail(e, 2)
     except TrainingDiverged as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+        return _fail(e, 1)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted; continue with: python -m dhal_jax.train --resume {run_dir}",
+              file=sys.stderr)
+        return 130
     print(f"done: {run_dir}", flush=True)
     return 0
 

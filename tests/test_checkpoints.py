@@ -60,8 +60,8 @@ def test_load_policy_gives_the_trained_parameters(runs):
     env = make(policy.env_name, **train._fields(policy.env_config))
     state = env.reset(jax.random.PRNGKey(0))
     obs = {"actor": state.obs["actor"], "critic": state.obs["critic"]}
-    action, info = learner.act(policy.params, obs, jax.random.PRNGKey(1), policy.learner_config,
-                               deterministic=True)
+    act = jax.jit(learner.act, static_argnums=(3, 4))
+    action, _ = act(policy.params, obs, jax.random.PRNGKey(1), policy.learner_config, True)
     assert action.shape == (env.obs_spec.action,) and np.all(np.isfinite(action))
 
 

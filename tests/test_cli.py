@@ -69,4 +69,4 @@ def test_bench_train_reports_rates(capsys):
     for key in ("train_env_steps_per_s", "iteration_s", "compile_s", "rollout_env_steps_per_s",
                 "learner_share"):
         assert result[key] > 0, key
-    assert result["num_envs"] == 16 and "device_memory" in result
+    assert result["num_envs"] == 32 and "device_memory" in result

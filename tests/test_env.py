@@ -78,9 +78,13 @@ def test_reset_and_step_match_obs_spec(env, pair, step_fn):
     assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(out.obs))
 
 
-def test_reset_poses(resets):
+def test_reset_poses(env, resets):
     glide = is_glide(resets)
     contacts = resets.info["contacts"]
+    sim = resets.info["sim"]
+    weight = float(env.mj_model.body_subtreemass[1]) * 9.81
+    ground_load = np.asarray(sim.wheel_ground_force.sum(-1) + sim.foot_ground_force.sum(-1))
+    np.testing.assert_allclose(ground_load, weight, rtol=0.1)
     assert 0.2 < glide.mean() < 0.8
     assert np.all(np.asarray(contacts.on_board)[glide] == 1.0)
     assert np.all(np.asarray(contacts.wheels) == 1.0)
@@ -127,6 +131,49 @@ def test_nan_in_one_env_resets_only_that_env(pair, step_fn):
     for tree in (out.obs, out.reward, out.metrics, out.info["terminal_critic"]):
         assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(tree))
     assert np.isfinite(np.asarray(out.pipeline_state.qvel)).all()
+
+
+def with_info(states, **changes):
+    return states.replace(info=dict(states.info, **changes))
+
+
+def test_action_delay_holds_the_previous_target(pair, step_fn):
+    """With the delay covering every substep, a new action acts like repeating the last one."""
+    glide = take(pair, [0, 0])
+    dr = glide.info["dr"].replace(delay_substeps=jnp.array([4, 0], jnp.int32))
+    held = jnp.asarray(GLIDE_ACTION)
+    actions = jnp.stack([held + 1.0, held])
+    out = step_fn(with_info(glide, dr=dr, target=jnp.tile(jnp.asarray(robot.GLIDE_POSE), (2, 1))), actions)
+    sim = out.info["sim"]
+    np.testing.assert_allclose(sim.q[0], sim.q[1], atol=1e-5)
+    np.testing.assert_allclose(sim.tau[0], sim.tau[1], atol=1e-3)
+    undelayed = step_fn(with_info(glide, dr=dr.replace(delay_substeps=jnp.zeros(2, jnp.int32))), actions)
+    assert np.abs(np.asarray(undelayed.info["sim"].q[0] - undelayed.info["sim"].q[1])).max() > 1e-3
+
+
+def test_rolling_friction_force_pushes_a_moving_board(pair, step_fn):
+    glide = take(pair, [0, 0])
+    qvel = glide.pipeline_state.qvel.at[:, 0].set(1.0)
+    dr = glide.info["dr"].replace(rolling_force=jnp.array([0.0, 25.0]))
+    out = step_fn(with_info(glide.replace(pipeline_state=glide.pipeline_state.replace(qvel=qvel)), dr=dr),
+                  jnp.tile(jnp.asarray(GLIDE_ACTION), (2, 1)))
+    gain = float(out.info["sim"].deck_linvel[1, 0] - out.info["sim"].deck_linvel[0, 0])
+    # 25 N on the ~16-19 kg robot + board for 0.02 s: about 0.03 m/s
+    assert 0.01 < gain < 0.06, gain
+
+
+def test_push_kick_and_command_resampling_happen_on_schedule(env, pair, step_fn):
+    cfg = env.config
+    push_at = int(round(cfg.push_interval_s / cfg.control_dt)) - 1
+    resample_at = int(round(cfg.cmd_resample_s / cfg.control_dt)) - 1
+    glide = take(pair, [0, 0])
+    action = jnp.tile(jnp.asarray(GLIDE_ACTION), (2, 1))
+    out = step_fn(with_info(glide, step=jnp.array([push_at, 0], jnp.int32)), action)
+    kick = np.asarray(out.info["sim"].base_linvel[0, :2] - out.info["sim"].base_linvel[1, :2])
+    assert 0.05 < np.abs(kick).max() <= cfg.push_max_vel + 0.05, kick
+    out = step_fn(with_info(glide, step=jnp.array([resample_at, 0], jnp.int32)), action)
+    assert not np.allclose(out.info["command"][0], glide.info["command"][0])
+    np.testing.assert_array_equal(np.asarray(out.info["command"][1]), np.asarray(glide.info["command"][1]))
 
 
 def test_noise_off_actor_frame_equals_clean_frame(pair, step_fn):
@@ -190,3 +237,11 @@ def test_bad_input_gives_clear_errors(env, pair):
     one = take(pair, 0)
     with pytest.raises(ValueError, match=r"action must have shape \(12,\)"):
         env.step(one, jnp.zeros(11))
+
+
+def test_bench_cli_rejects_bad_arguments(capsys):
+    from dhal_jax import bench
+    with pytest.raises(SystemExit):
+        bench.main(["env", "--envs", "0"])
+    assert bench.main(["env", "--scene", "moon", "--envs", "1", "--steps", "1"]) == 2
+    assert "unknown scene 'moon'" in capsys.readouterr().err

@@ -67,3 +67,19 @@ def test_bad_inputs_are_clear_errors(exported, tmp_path):
     junk.write_bytes(b"not a zip")
     with pytest.raises(ValueError, match="cannot read exported policy"):
         export.load_weights(junk)
+
+
+def test_cli_exports_a_checkpoint(exported, tmp_path, capsys):
+    from rollout_fakes import save_fake_checkpoint
+
+    cfg, params, _ = exported
+    run = save_fake_checkpoint(tmp_path / "run", params, cfg)
+    out = tmp_path / "policy.npz"
+    assert export.main(["--checkpoint", str(run), "--out", str(out)]) == 0
+    assert "exported" in capsys.readouterr().out
+    weights, meta = export.load_weights(out)
+    np.testing.assert_array_equal(weights["selector/Dense_0/kernel"],
+                                  np.asarray(params.network["selector"]["Dense_0"]["kernel"]))
+    assert meta["policy"] == cfg.policy and meta["control_dt"] == 0.02
+    assert export.main(["--checkpoint", str(tmp_path / "missing")]) == 2
+    assert capsys.readouterr().err.startswith("error: no such run")

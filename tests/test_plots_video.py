@@ -3,6 +3,7 @@
 import json
 
 import imageio.v3 as iio
+import jax
 import mujoco
 import numpy as np
 import pytest
@@ -117,3 +118,70 @@ def test_unknown_backend_is_a_clear_error(monkeypatch):
             video.select_gl_backend()
     finally:
         video.select_gl_backend.cache_clear()
+
+
+# --- a short real rollout of a fresh policy (shares its compile with tests/test_eval.py) ---
+
+SECONDS = 1.0
+
+
+@pytest.fixture(scope="module")
+def played(tmp_path_factory):
+    from dhal_jax.envs.config import EnvConfig
+    from dhal_jax.eval import scenario_config
+    from dhal_jax.play import play
+    from dhal_jax.rollout import cached_env
+    from rollout_fakes import fresh_params, small_learner_config
+
+    cfg = small_learner_config()
+    env = cached_env("skateboard", scenario_config(EnvConfig(), "ceramic", SECONDS))
+    params = fresh_params(env.obs_spec, cfg)
+    out = tmp_path_factory.mktemp("play")
+    summary = play(params, cfg, EnvConfig(), out, seconds=SECONDS, width=160, height=128)
+    return env, params, cfg, out, summary
+
+
+def test_play_writes_every_output(played):
+    from dhal_jax.play import OUTPUTS
+
+    env, _, _, out, summary = played
+    assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUTS)
+    steps = env.config.episode_steps
+    assert iio.imread(out / "rollout.mp4").shape[0] == (steps + 1) // 2
+    for name in ("fig9_modes.png", "fig6_prediction.png", "fig10_tsne.png"):
+        assert _is_png(out / name)
+    from mcap.reader import make_reader
+    with open(out / "rollout.mcap", "rb") as f:
+        stats = make_reader(f).get_summary().statistics
+    assert set(stats.channel_message_counts.values()) == {steps}
+    assert summary["episodes"] == 1 and set(summary["files"]) == {"mcap", "fig9", "fig6", "fig10", "video"}
+
+
+def test_rollout_records_are_aligned(played):
+    from dhal_jax.envs import robot
+    from dhal_jax.io.mcap_log import DYNAMICS_NAMES
+    from dhal_jax.rollout import run_rollout
+
+    env, params, cfg, _, _ = played
+    _, rec = run_rollout(env, params, cfg, jax.random.PRNGKey(0), 1, env.config.episode_steps)
+    live = np.cumsum(rec["done"][0]) == 0
+    dq = slice(DYNAMICS_NAMES.index("dq_FR_hip_joint"), DYNAMICS_NAMES.index("dq_RL_calf_joint") + 1)
+    # obs["dynamics"] of step t is the clean frame of the pose recorded at step t
+    np.testing.assert_allclose(rec["actual_dynamics"][0, live, dq],
+                               rec["q"][0, live] - robot.DEFAULT_POSE, atol=1e-5)
+    assert np.all(rec["mode"] == rec["mode_probs"].argmax(-1))
+    pred_contacts = rec["predicted_dynamics"][..., -3:]
+    assert np.all((pred_contacts >= 0) & (pred_contacts <= 1))
+    assert rec["hidden"].shape[-1] == cfg.actor_hidden[-1]
+    np.testing.assert_allclose(rec["time"][0, :3], np.array([1, 2, 3]) * env.config.control_dt, rtol=1e-6)
+    np.testing.assert_allclose(rec["command"][0, 0], [1.0, 0.0, 0.0])
+
+
+def test_play_cli_errors(monkeypatch, tmp_path, capsys):
+    from dhal_jax import play
+
+    monkeypatch.setattr(play, "SHIPPED_POLICY", tmp_path / "no_policy")
+    assert play.main(["--out", str(tmp_path / "out")]) == 2
+    assert capsys.readouterr().err == "error: no shipped policy yet; pass --checkpoint\n"
+    assert play.main(["--checkpoint", str(tmp_path), "--command", "fast"]) == 2
+    assert "--command" in capsys.readouterr().err

@@ -5,7 +5,9 @@ a pyramidal cone and condim 3, a contact's normal force is the sum of its 4 pyra
 forces. Each SimFrame force entry sums the contacts between its geom and a set of geoms
 (``SceneIndex.force_geom`` / ``force_other``, looked up by name); in MJX the contact list's
 geoms are constants of the model, so the mapping folds away under jit. Ground = every geom
-of the world body.
+of the world body. The FL foot rides the deck on its ball joint and has no foot-deck contact:
+its ``foot_board_force`` is always 0 (contacts.py counts it on board by position).
+``collision_force`` holds the trunk's and the FR, RR, RL shins' contact forces (COLLISION_GEOMS).
 """
 
 import dataclasses
@@ -38,8 +40,13 @@ def load_scene(cfg) -> mujoco.MjModel:
     return model
 
 
-def _name2id(model, kind, names):
-    return np.array([mujoco.mj_name2id(model, kind, n) for n in names], np.int32)
+def _ids(model, kind, names):
+    """Ids of ``names`` (objects of ``kind``); ValueError naming any the model lacks."""
+    ids = np.array([mujoco.mj_name2id(model, kind, n) for n in names], np.int32)
+    missing = [n for n, i in zip(names, ids) if i < 0]
+    if missing:
+        raise ValueError(f"scene model lacks {', '.join(missing)}")
+    return ids
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -54,7 +61,6 @@ class SceneIndex:
     joint_dof: np.ndarray      # (12,)
     feet: np.ndarray           # (4,) foot geoms, robot.LEGS order
     targets: np.ndarray        # (4,) deck marker sites
-    pair_ground: np.ndarray    # (npair,) bool: the pair touches a ground (world) geom
     force_geom: np.ndarray     # (16,) geom of each SimFrame force entry:
                                # foot_board 4 | foot_ground 4 | wheel_ground 4 | collision 4
     force_other: np.ndarray    # (16, ngeom) bool: contacts of force_geom with these geoms count
@@ -63,34 +69,28 @@ class SceneIndex:
     def build(model: mujoco.MjModel) -> "SceneIndex":
         body, geom, site, joint = (mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_GEOM,
                                    mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_JOINT)
-        jids = _name2id(model, joint, robot.JOINT_NAMES)
-        root = mujoco.mj_name2id(model, joint, "root")
-        feet = _name2id(model, geom, robot.FOOT_GEOMS)
-        wheels = _name2id(model, geom, robot.WHEEL_GEOMS)
-        deck_geom = mujoco.mj_name2id(model, geom, "deck")
-        collision = _name2id(model, geom, COLLISION_GEOMS)
-        for names, ids in ((robot.JOINT_NAMES, jids), (robot.FOOT_GEOMS, feet),
-                           (robot.WHEEL_GEOMS, wheels), (COLLISION_GEOMS, collision)):
-            missing = [n for n, i in zip(names, ids) if i < 0]
-            if missing:
-                raise ValueError(f"scene model lacks {', '.join(missing)}")
-        on_ground = model.geom_bodyid[model.pair_geom1] == 0
-        pair_ground = on_ground | (model.geom_bodyid[model.pair_geom2] == 0)
-
+        jids = _ids(model, joint, robot.JOINT_NAMES)
+        (root,) = _ids(model, joint, ("root",))
+        feet = _ids(model, geom, robot.FOOT_GEOMS)
+        wheels = _ids(model, geom, robot.WHEEL_GEOMS)
+        (deck_geom,) = _ids(model, geom, ("deck",))
+        collision = _ids(model, geom, COLLISION_GEOMS)
+        trunk, deck_body = _ids(model, body, ("trunk", "deck"))
+        if model.opt.cone != mujoco.mjtCone.mjCONE_PYRAMIDAL or np.any(model.pair_dim != 3):
+            raise ValueError("contact decoding needs a pyramidal cone and condim 3 on every pair")
         ground = model.geom_bodyid == 0
         deck = np.arange(model.ngeom) == deck_geom
         every = np.ones(model.ngeom, bool)
         other = [deck] * 4 + [ground] * 8 + [every] * 4
         return SceneIndex(
-            trunk=mujoco.mj_name2id(model, body, "trunk"),
-            deck=mujoco.mj_name2id(model, body, "deck"),
+            trunk=int(trunk),
+            deck=int(deck_body),
             root_qpos=int(model.jnt_qposadr[root]),
             root_dof=int(model.jnt_dofadr[root]),
             joint_qpos=model.jnt_qposadr[jids].astype(np.int32),
             joint_dof=model.jnt_dofadr[jids].astype(np.int32),
             feet=feet,
-            targets=_name2id(model, site, robot.TARGET_SITES),
-            pair_ground=pair_ground,
+            targets=_ids(model, site, robot.TARGET_SITES),
             force_geom=np.concatenate([feet, feet, wheels, collision]),
             force_other=np.stack(other),
         )

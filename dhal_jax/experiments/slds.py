@@ -1,9 +1,9 @@
 """Hybrid-system check (paper appendix, "Hybrid Dynamics automata Validation"): a switching
 linear dynamical system with known modes.
 
-A piecewise-linear system on a 2-D state: three bands of x_0 (the guards) each with its own
-x' = A_m x + noise, A_m a distinct stable rotation/contraction; short sequences from random
-starts cover the plane, so the mode switches along the way.
+A linear state x (8-D) with three modes x' = A_m x + noise (A_m distinct stable
+rotation/contraction matrices), switched by an observed, slowly drifting variable s (like the
+skateboard's phase): mode = floor(s), the automaton's guard.
 The learner's automaton + per-mode beta-VAEs (the same modules and ``dynamics_loss`` as in
 training, sizes from the data: history window, frame = state, target = next state, no
 contacts) are fitted on next-state prediction, unsupervised, with K = 1 and K = 3 modes.
@@ -28,20 +28,20 @@ from dhal_jax import learner
 from dhal_jax.config_utils import ConfigError, check, parse_value, replace_checked
 from dhal_jax.envs.types import ObsSpec
 
-#: Per true mode: rotation angle (rad) and contraction of A_m; mode m holds where
-#: BOUNDARIES[m - 1] <= x_0 < BOUNDARIES[m] (the automaton's guards).
-MODES = ((0.5, 0.99), (0.2, 0.98), (0.35, 1.0))
-NUM_MODES = len(MODES)
-BOUNDARIES = (-0.4, 0.4)
+#: Number of true modes (mode = floor(s) of the switching variable s in [0, NUM_MODES)).
+NUM_MODES = 3
 
 
 @dataclasses.dataclass(frozen=True)
 class SLDSConfig:
     num_train: int = 256         # training sequences
     num_test: int = 64           # held-out sequences
-    length: int = 40             # transitions per sequence
+    length: int = 60             # transitions per sequence
     history: int = 12            # window fed to automaton and encoders
-    noise: float = 0.01          # process noise std
+    state_dim: int = 8           # size of the linear state x
+    contraction: float = 0.98    # |eigenvalues| of every A_m
+    switch_speed: float = 0.07   # mean growth of the switching variable s per step
+    noise: float = 0.02          # process noise std
     steps: int = 1500            # optimiser steps
     batch_size: int = 128
     learning_rate: float = 2e-3
@@ -53,38 +53,43 @@ class SLDSConfig:
         for name in ("num_train", "num_test", "length", "history", "steps", "batch_size"):
             check(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
         check(self.length > self.history, f"length must exceed history, got {self.length} <= {self.history}")
+        check(self.switch_speed > 0, f"switch_speed must be > 0, got {self.switch_speed}")
         check(self.noise >= 0, f"noise must be >= 0, got {self.noise}")
         check(self.learning_rate > 0, f"learning_rate must be > 0, got {self.learning_rate}")
 
 
-def mode_matrices() -> np.ndarray:
-    """A_m (K, 2, 2) = contraction x rotation."""
-    return np.array([r * np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]) for a, r in MODES],
-                    np.float32)
-
-
-def true_mode(x: np.ndarray) -> np.ndarray:
-    """The mode whose guard holds at state x (..., 2)."""
-    return np.searchsorted(np.asarray(BOUNDARIES), x[..., 0], side="right")
+def mode_matrices(cfg: SLDSConfig) -> np.ndarray:
+    """A_m (K, D, D) = contraction x a random rotation (fixed seed: the same system every run)."""
+    rng = np.random.default_rng(1234)
+    q = [np.linalg.qr(rng.standard_normal((cfg.state_dim, cfg.state_dim)))[0] for _ in range(NUM_MODES)]
+    return (cfg.contraction * np.stack(q)).astype(np.float32)
 
 
 def simulate(rng: np.random.Generator, num: int, cfg: SLDSConfig):
-    """States (num, length + 1, 2) and true modes (num, length) of transition t -> t + 1."""
-    mats = mode_matrices()
-    x = np.zeros((num, cfg.length + 1, 2), np.float32)
+    """Frames (num, length + 1, D + 1) = (x, s) and true modes (num, length) of t -> t + 1.
+
+    The observed switching variable s in [0, K) drifts upwards (wrapping) and the mode is
+    floor(s) (the automaton's guard); x' = A_m x + noise.
+    """
+    mats, d = mode_matrices(cfg), cfg.state_dim
+    frames = np.zeros((num, cfg.length + 1, d + 1), np.float32)
     m = np.zeros((num, cfg.length), np.int64)
-    x[:, 0] = rng.uniform(-2.0, 2.0, (num, 2))
+    frames[:, 0, :d] = rng.standard_normal((num, d))
+    frames[:, 0, d] = rng.uniform(0.0, NUM_MODES, num)
     for t in range(cfg.length):
-        m[:, t] = true_mode(x[:, t])
-        x[:, t + 1] = np.einsum("nij,nj->ni", mats[m[:, t]], x[:, t]) + cfg.noise * rng.standard_normal((num, 2))
-    return x, m
+        x, s = frames[:, t, :d], frames[:, t, d]
+        m[:, t] = np.minimum(s.astype(np.int64), NUM_MODES - 1)
+        frames[:, t + 1, :d] = np.einsum("nij,nj->ni", mats[m[:, t]], x) + cfg.noise * rng.standard_normal((num, d))
+        frames[:, t + 1, d] = np.mod(s + cfg.switch_speed * rng.uniform(0.5, 1.5, num), NUM_MODES)
+    return frames, m
 
 
-def windows(x: np.ndarray, m: np.ndarray, history: int):
-    """History windows (S, history, 2) ending at x_t, next states x_{t+1} (S, 2), modes m_t (S,)."""
+def windows(frames: np.ndarray, m: np.ndarray, history: int):
+    """History windows (S, history, D + 1) ending at frame t, next states x_{t+1} (S, D), modes m_t (S,)."""
     idx = np.arange(history - 1, m.shape[1])
-    hist = np.stack([x[:, t - history + 1:t + 1] for t in idx], axis=1)
-    return hist.reshape(-1, history, 2), x[:, idx + 1].reshape(-1, 2), m[:, idx].reshape(-1)
+    hist = np.stack([frames[:, t - history + 1:t + 1] for t in idx], axis=1)
+    d = frames.shape[-1] - 1
+    return hist.reshape((-1, history, d + 1)), frames[:, idx + 1, :d].reshape(-1, d), m[:, idx].reshape(-1)
 
 
 def learner_config(num_modes: int, cfg: SLDSConfig) -> learner.LearnerConfig:
@@ -96,7 +101,8 @@ def learner_config(num_modes: int, cfg: SLDSConfig) -> learner.LearnerConfig:
 
 def fit(key, hist, target, lcfg: learner.LearnerConfig, cfg: SLDSConfig) -> learner.Params:
     """Adam on ``learner.dynamics_loss`` over random minibatches (one lax.scan)."""
-    spec = ObsSpec(history=cfg.history, frame=2, critic=1, dynamics=2, contacts=0, action=1)
+    spec = ObsSpec(history=cfg.history, frame=cfg.state_dim + 1, critic=1, dynamics=cfg.state_dim, contacts=0,
+                   action=1)
     init_key, train_key = jax.random.split(key)
     params = learner.init_learner(init_key, spec, lcfg).params
     tx = optax.adam(cfg.learning_rate)

@@ -56,8 +56,7 @@ def progress_line(iteration: int, total: int, env_steps: int, steps_per_s: float
 class MetricsLogger:
     """Writes per-iteration records (dicts with an ``iteration`` key) to jsonl + TensorBoard."""
 
-    def __init__(self, run_dir, start_iteration: int = 0, tensorboard: bool = True,
-                 stream=sys.stdout):
+    def __init__(self, run_dir, start_iteration: int = 0, tensorboard: bool = True, stream=None):
         run_dir = Path(run_dir)
         self.path = run_dir / "metrics.jsonl"
         _truncate_jsonl(self.path, start_iteration)
@@ -66,8 +65,8 @@ class MetricsLogger:
         if tensorboard:
             from tensorboardX import SummaryWriter
             self._tb = SummaryWriter(str(run_dir / "tb"), purge_step=start_iteration or None)
-        self.stream = stream
-        self._live = hasattr(stream, "isatty") and stream.isatty()
+        self.stream = sys.stdout if stream is None else stream
+        self._live = hasattr(self.stream, "isatty") and self.stream.isatty()
 
     def write(self, records: list) -> None:
         for rec in records:

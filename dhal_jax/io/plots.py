@@ -58,7 +58,8 @@ def _shade_modes(ax, time: np.ndarray, mode: np.ndarray) -> None:
 
 def _mode_legend(fig, modes) -> None:
     handles = [plt.Rectangle((0, 0), 1, 1, color=mode_color(m), alpha=0.4) for m in modes]
-    fig.legend(handles, [f"mode {m + 1}" for m in modes], loc="upper right", ncol=len(modes))
+    fig.legend(handles, [f"mode {m + 1}" for m in modes], loc="upper center", ncol=len(modes),
+               bbox_to_anchor=(0.5, 0.955), frameon=False)
 
 
 def plot_modes(path, time, q, mode, num_modes: int) -> Path:

@@ -57,7 +57,7 @@ class Decoder(nn.Module):
         x = z
         for width in self.hidden:
             x = nn.elu(nn.Dense(width)(x))
-        frame = nn.Dense(self.frame_out, name="frame", kernel_init=nn.initializers.zeros)(x)
+        frame = nn.Dense(self.frame_out, name="frame")(x)
         if self.contacts_out == 0:
             return frame, jnp.zeros(x.shape[:-1] + (0,), x.dtype)
         return frame, nn.Dense(self.contacts_out, name="contact")(x)

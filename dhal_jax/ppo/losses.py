@@ -18,12 +18,11 @@ def pmean(x, axis_name: Optional[str]):
 def normalise_advantages(adv: jax.Array, eps: float = 1e-8, axis_name: Optional[str] = None):
     """(A - mean) / (std + eps) per group (last axis) over all leading axes (eq. 16).
 
-    Moments are means of A and A^2 (population std), pmean-ed across devices.
+    Mean, then the mean squared deviation (population std), each pmean-ed across devices.
     """
     axes = tuple(range(adv.ndim - 1))
     mean = pmean(jnp.mean(adv, axis=axes), axis_name)
-    sq = pmean(jnp.mean(adv**2, axis=axes), axis_name)
-    std = jnp.sqrt(jnp.maximum(sq - mean**2, 0.0))
+    std = jnp.sqrt(pmean(jnp.mean((adv - mean) ** 2, axis=axes), axis_name))
     return (adv - mean) / (std + eps)
 
 

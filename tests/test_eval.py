@@ -1,0 +1,184 @@
+"""Evaluation: the paper's success criterion and metrics, scenarios, and the CLI."""
+
+import dataclasses
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from dhal_jax import eval as ev
+from dhal_jax import sim2sim
+from dhal_jax.envs.config import EnvConfig
+from dhal_jax.envs.randomization import nominal_dr
+from dhal_jax.rollout import cached_env, run_rollout
+from rollout_fakes import fresh_params, save_fake_checkpoint, small_learner_config
+
+KEYS = {"success_rate", "episodes", "mean_distance", "glide_feet_on_board_frac",
+        "push_vel_tracking_error", "falls", "mode_alignment"}
+SECONDS = 1.0
+
+
+def _records(length=200, distance=6.0, dt=0.05):
+    """One ideal episode: glide, push, glide, push (50 steps each), travelling ``distance``."""
+    t = np.arange(length)
+    push = (t // 50) % 2 == 1
+    board = np.ones((length, 4), np.float32)
+    board[push, 0] = 0.0          # FR
+    board[push, 2] = 0.0          # RR
+    pos = np.zeros((length, 3), np.float32)
+    pos[:, 0] = np.linspace(0, distance, length + 1)[1:]
+    command = np.tile([1.0, 0.0, 0.0], (length, 1)).astype(np.float32)
+    vel = command.copy()
+    vel[push, 0] += 0.3
+    done = np.zeros(length, np.float32)
+    done[-1] = 1.0
+    rec = {"done": done, "truncation": done.copy(), "base_pos": pos, "foot_board_contact": board,
+           "glide_indicator": (~push).astype(np.float32), "push_indicator": push.astype(np.float32),
+           "base_linvel_body": vel, "command": command, "mode": np.where(push, 0, 2),
+           "mode_probs": np.full((length, 3), 1 / 3, np.float32), "time": (t + 1) * dt}
+    return {"base_pos": np.zeros((1, 3), np.float32)}, {k: v[None] for k, v in rec.items()}
+
+
+def test_ideal_episode_succeeds():
+    initial, rec = _records()
+    s = ev.summarize(initial, rec)
+    assert s["success_rate"] == 1.0 and s["falls"] == 0 and s["episodes"] == 1
+    assert s["mean_board_cycles"] == 1.0
+    np.testing.assert_allclose(s["mean_distance"], 6.0 * 199 / 200, rtol=1e-5)   # last step is the reset
+    assert s["glide_feet_on_board_frac"] == 1.0
+    np.testing.assert_allclose(s["push_vel_tracking_error"], 0.3, rtol=1e-5)
+    assert s["mode_alignment"] == 1.0 and s["dominant_glide_mode"] == 2
+
+
+def test_each_success_condition_is_required():
+    initial, rec = _records(distance=4.0)
+    assert ev.summarize(initial, rec)["success_rate"] == 0.0          # < 5 m
+    initial, rec = _records()
+    rec["foot_board_contact"][0, :, [0, 2]] = 1.0                      # never leaves the board
+    assert ev.episode_metrics(initial, rec)["cycles"][0] == 0
+    assert ev.summarize(initial, rec)["success_rate"] == 0.0
+    initial, rec = _records()
+    rec["foot_board_contact"][0, 120, 1] = 0.0                         # FL off its marker
+    assert ev.summarize(initial, rec)["detachments"] == 1
+    assert ev.summarize(initial, rec)["success_rate"] == 0.0
+    initial, rec = _records()
+    rec["done"][0, 180] = 1.0                                          # failure before timeout
+    rec["base_pos"][0, 180:] = 0.0                                     # reset pose after it
+    s = ev.summarize(initial, rec)
+    assert s["falls"] == 1 and s["success_rate"] == 0.0
+    np.testing.assert_allclose(s["mean_distance"], 6.0 * 180 / 200, rtol=1e-5)
+
+
+def test_mode_alignment_counts_push_steps_in_the_glide_mode_as_wrong():
+    initial, rec = _records()
+    rec["mode"][0] = 2                                                  # one mode everywhere
+    s = ev.summarize(initial, rec)
+    assert s["mode_alignment_glide"] == 1.0 and s["mode_alignment_push"] == 0.0
+    assert s["mode_alignment"] == pytest.approx(100 / 199)                # the done step is not counted
+
+
+def test_short_flicker_is_not_a_cycle():
+    board = np.ones((100, 4))
+    board[40:43, [0, 2]] = 0.0                                          # 3 steps < MIN_HOLD_STEPS
+    assert ev.board_cycles(board) == 0
+    board[40:60, [0, 2]] = 0.0
+    assert ev.board_cycles(board) == 1
+
+
+def test_scenario_configs():
+    base = EnvConfig()
+    ceramic = ev.scenario_config(base, "ceramic", 3.0, 2.5, (0.8, 0.1))
+    assert not ceramic.randomize and not ceramic.push_robots and ceramic.obs_noise
+    assert ceramic.cmd_vx_range == (0.8, 0.8) and ceramic.cmd_yaw_range == (0.1, 0.1)
+    assert ceramic.cycle_period_s == 2.5 and ceramic.episode_steps == 150
+    carpet = ev.scenario_config(base, "carpet")
+    assert carpet.randomize and carpet.friction_range == (2.0, 2.0)
+    assert carpet.rolling_force_range == (10.0, 10.0) and not carpet.randomize_mass
+    assert ev.scenario_config(base, "disturbance").push_robots
+    assert ev.scenario_config(base, "uneven").scene == "uneven"
+    with pytest.raises(ev.ConfigError, match="unknown scenario 'ice'"):
+        ev.scenario_config(base, "ice")
+    with pytest.raises(ev.ConfigError, match="--command"):
+        ev.parse_command("1.0")
+
+
+@pytest.fixture(scope="module")
+def policy():
+    cfg = small_learner_config()
+    env = cached_env("skateboard", ev.scenario_config(EnvConfig(), "ceramic", SECONDS))
+    return fresh_params(env.obs_spec, cfg), cfg
+
+
+def test_evaluate_fresh_policy(policy):
+    params, cfg = policy
+    s = ev.evaluate(params, cfg, EnvConfig(), "ceramic", episodes=1, seed=0, seconds=SECONDS)
+    assert KEYS <= set(s)
+    assert s["episodes"] == 1 and 0.0 <= s["success_rate"] <= 1.0
+    assert s["success_rate"] == 0.0            # 1 s is too short for a cycle and 5 m
+    assert s["mean_distance"] >= 0.0 and s["falls"] in (0, 1)
+
+
+def test_cli_writes_json(policy, tmp_path, capsys):
+    params, cfg = policy
+    run = save_fake_checkpoint(tmp_path / "run", params, cfg)
+    out = tmp_path / "eval.json"
+    assert ev.main(["--checkpoint", str(run), "--scenario", "ceramic", "--episodes", "1",
+                    "--seconds", str(SECONDS), "--out", str(out)]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert json.loads(out.read_text()) == printed
+    assert set(printed) == {"ceramic"} and KEYS <= set(printed["ceramic"])
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--checkpoint", "x", "--scenario", "ice"], "unknown scenario 'ice'"),
+    (["--checkpoint", "/nonexistent/run"], "no such run or checkpoint"),
+    (["--scenario", "ceramic"], "--checkpoint"),
+])
+def test_cli_bad_input_is_one_line(argv, message, capsys):
+    assert ev.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err and err.count("\n") == 1
+
+
+def test_cli_corrupt_checkpoint(tmp_path, capsys):
+    step = tmp_path / "run" / "checkpoints" / "1"
+    (step / "meta").mkdir(parents=True)
+    (step / "meta" / "metadata").write_text("{not json")
+    assert ev.main(["--checkpoint", str(tmp_path / "run"), "--scenario", "ceramic"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1
+
+
+def test_c_mujoco_frame_matches_mjx(policy):
+    """The SimFrame read off mjData equals the MJX world's at the same reset keyframe."""
+
+    params, cfg = policy
+    env_cfg = ev.scenario_config(EnvConfig(), "ceramic", SECONDS)
+    env = cached_env("skateboard", env_cfg)
+    initial, _ = run_rollout(env, params, cfg, jax.random.PRNGKey(0), 1, env_cfg.episode_steps)
+    world = sim2sim.CWorld(env_cfg)
+    keys = [k for k in sim2sim.RESET_KEYS
+            if np.allclose(world.model.key(k).qpos, initial["qpos"][0], atol=1e-5)]
+    assert len(keys) == 1
+    frame = world.reset(keys[0], nominal_dr(env_cfg))
+    mjx_frame = jax.tree.map(lambda x: x[0], initial["sim"])
+    for field in dataclasses.fields(frame):
+        np.testing.assert_allclose(getattr(frame, field.name), getattr(mjx_frame, field.name),
+                                   rtol=1e-3, atol=1e-3, err_msg=field.name)
+    assert np.asarray(mjx_frame.wheel_ground_force).sum() > 10.0      # the forces compared are real
+
+
+def test_sim2sim_agrees_with_mjx_eval(policy, tmp_path, capsys):
+
+    params, cfg = policy
+    mjx = ev.evaluate(params, cfg, EnvConfig(), "ceramic", episodes=1, seed=0, seconds=SECONDS)
+    c = sim2sim.evaluate_c(params, cfg, EnvConfig(), "ceramic", episodes=1, seed=0, seconds=SECONDS)
+    assert KEYS <= set(c) and c["episodes"] == 1
+    assert c["falls"] == mjx["falls"]
+    assert abs(c["mean_distance"] - mjx["mean_distance"]) < 0.05
+    run = save_fake_checkpoint(tmp_path / "run", params, cfg)
+    assert sim2sim.main(["--checkpoint", str(run), "--scenario", "ceramic", "--episodes", "1",
+                         "--seconds", "0.2"]) == 0
+    assert "ceramic" in json.loads(capsys.readouterr().out)
+    assert sim2sim.main(["--checkpoint", str(run), "--scenario", "moon"]) == 2

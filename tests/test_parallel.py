@@ -1,0 +1,80 @@
+"""Data-parallel training on 2 forced host CPU devices (a subprocess: XLA_FLAGS must be set
+before jax is imported).
+
+Two devices at the same total batch must reproduce the one-device run: identical rollouts
+(per-env keys from global env indices) and, with one minibatch (so the split of the batch
+does not matter) and a negligible dynamics learning rate (the dynamics loss samples its
+noise per device), the same PPO losses and parameters to float tolerance (mode usage, an
+argmax of near-uniform initial logits, may flip and is not compared). Checkpoints
+written on 2 devices resume on 1 and vice versa.
+"""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+SCRIPT = r"""
+import io, json, sys
+from pathlib import Path
+import jax, numpy as np
+from dhal_jax import train
+from dhal_jax.io.checkpoints import Checkpointer
+
+assert jax.device_count() == 2, jax.devices()
+# sampled per device (dynamics loss noise) or argmax of near-uniform initial logits
+DISCRETE_OR_SAMPLED = ("learner/dynamics/", "learner/mode_usage/")
+base = Path(sys.argv[1])
+over = {"num_envs": "8", "num_steps": "8", "iterations": "2", "chunk": "2",
+        "learner.num_minibatches": "1", "learner.num_epochs": "2", "learner.dynamics_lr": "1e-9",
+        "tensorboard": "false"}
+cfg = {d: train.build_config("toy", dict(over, devices=str(d))) for d in (1, 2)}
+final = {d: train.run(cfg[d], base / f"d{d}", stream=io.StringIO()) for d in (1, 2)}
+records = {d: [json.loads(l) for l in (base / f"d{d}" / "metrics.jsonl").read_text().splitlines()]
+           for d in (1, 2)}
+out = {"metric_diffs": {}, "sharded": len(final[2].env_state.done.sharding.device_set)}
+for r1, r2 in zip(records[1], records[2]):
+    for k, v in r1.items():
+        if isinstance(v, float) and k not in ("seconds", "env_steps_per_s") and not k.startswith(DISCRETE_OR_SAMPLED):
+            d = abs(v - r2[k]) / (1e-6 + abs(v))
+            out["metric_diffs"][k] = max(out["metric_diffs"].get(k, 0.0), d if abs(v - r2[k]) > 1e-6 else 0.0)
+leaves = lambda t: [np.asarray(x) for x in jax.tree.leaves(t)]
+out["param_diff"] = max(float(np.max(np.abs(a - b))) for a, b in
+                        zip(leaves(final[1].learner.params), leaves(final[2].learner.params)))
+# a 2-device checkpoint restored on 1 device (and back) is the same state, bit for bit
+for saved, other in ((2, 1), (1, 2)):
+    trainer = train.get_trainer(cfg[other])
+    ckpt = Checkpointer(base / f"d{saved}" / "checkpoints", create=False)
+    restored, _ = ckpt.restore(trainer.abstract_state())
+    ckpt.close()
+    out[f"restore_{saved}_on_{other}"] = all(np.array_equal(a, b) for a, b in zip(leaves(restored), leaves(final[saved])))
+    c, run_dir, resume = train.resolve_cli(["--resume", str(base / f"d{saved}"), "iterations=4",
+                                            "--devices", str(other)])
+    assert resume and c.devices == other
+    final[f"{saved}to{other}"] = train.run(c, run_dir, resume=True, stream=io.StringIO())
+    out[f"resumed_{saved}_on_{other}_iterations"] = int(final[f"{saved}to{other}"].iteration)
+out["resumed_param_diff"] = max(float(np.max(np.abs(a - b))) for a, b in
+                                zip(leaves(final["2to1"].learner.params), leaves(final["1to2"].learner.params)))
+print("RESULT " + json.dumps(out))
+"""
+
+
+def test_two_devices_match_one_and_checkpoints_move_between_counts(tmp_path):
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT),
+               XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    proc = subprocess.run([sys.executable, "-c", SCRIPT, str(tmp_path)], capture_output=True,
+                          text=True, env=env, cwd=ROOT, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    line = [l for l in proc.stdout.splitlines() if l.startswith("RESULT ")][-1]
+    out = json.loads(line[len("RESULT "):])
+    assert out["sharded"] == 2
+    bad = {k: v for k, v in out["metric_diffs"].items() if v > 1e-4}
+    assert not bad, bad
+    assert "learner/policy_loss" in out["metric_diffs"] and "reward/glide" in out["metric_diffs"]
+    assert out["param_diff"] < 1e-5
+    assert out["restore_2_on_1"] and out["restore_1_on_2"]
+    assert out["resumed_2_on_1_iterations"] == out["resumed_1_on_2_iterations"] == 4
+    assert out["resumed_param_diff"] < 1e-4

@@ -1,0 +1,83 @@
+"""Gradient routing (paper appendix C): PPO never reaches the automaton; the dynamics loss never
+reaches actor or critics."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dhal_jax import learner
+from dhal_jax.envs.types import ObsSpec
+
+SPEC = ObsSpec(history=20, frame=6, critic=7, dynamics=5, contacts=2, action=3)
+CFG = learner.small_config()
+
+
+def _all_zero(tree) -> bool:
+    return all(bool(jnp.all(x == 0.0)) for x in jax.tree.leaves(tree))
+
+
+def _none_zero(tree) -> bool:
+    return all(bool(jnp.any(x != 0.0)) for x in jax.tree.leaves(tree))
+
+
+@pytest.fixture(scope="module")
+def setup():
+    ls = learner.init_learner(jax.random.key(0), SPEC, CFG)
+    keys = jax.random.split(jax.random.key(1), 8)
+    t, n = 4, 8
+    obs = {"actor": jax.random.normal(keys[0], (t, n, SPEC.history, SPEC.frame)),
+           "critic": jax.random.normal(keys[1], (t, n, SPEC.critic))}
+    _, info = learner.act(ls.params, obs, keys[2], CFG)
+    contacts = (jax.random.uniform(keys[3], (t, n, SPEC.contacts)) < 0.5).astype(jnp.float32)
+    batch = learner.Transition(
+        obs=obs, action=info["raw_action"], log_prob=info["log_prob"] - 0.1, value=info["values"],
+        reward=jax.random.normal(keys[4], (t, n, 3)), done=jnp.zeros((t, n)), truncation=jnp.zeros((t, n)),
+        next_dynamics=jnp.concatenate([jax.random.normal(keys[5], (t, n, SPEC.dynamics)), contacts], -1),
+        bootstrap_value=info["values"], last_value=info["values"][0], mode=info["mode"])
+    return ls, batch, obs
+
+
+def test_ppo_loss_never_reaches_mode_selector(setup):
+    ls, batch, _ = setup
+    samples = learner.prepare_samples(ls.params, batch, CFG)
+    grads, _ = jax.grad(learner.ppo_loss, has_aux=True)(ls.params, samples, CFG)
+    g = grads.network
+    assert _all_zero(g["selector"])
+    assert _all_zero(g["decoders"])
+    assert _none_zero(g["actor"]) and _none_zero(g["critics"])
+    assert _none_zero(g["encoders"]["mu"])        # PPO reaches the encoders through mu
+
+
+def test_rollout_log_prob_never_reaches_mode_selector(setup):
+    ls, _, obs = setup
+
+    def logp(params):
+        _, info = learner.act(params, obs, jax.random.key(5), CFG)
+        return jnp.sum(info["log_prob"])
+
+    g = jax.grad(logp)(ls.params).network
+    assert _all_zero(g["selector"])
+    assert _none_zero(g["encoders"]["mu"])
+
+
+def test_dynamics_loss_never_reaches_actor_or_critics(setup):
+    ls, batch, obs = setup
+    grads, _ = jax.grad(learner.dynamics_loss, has_aux=True)(
+        ls.params, obs["actor"], batch.next_dynamics, jax.random.key(3), CFG)
+    g = grads.network
+    assert _all_zero(g["actor"])
+    assert _all_zero(g["critics"])
+    assert _none_zero(g["selector"]) and _none_zero(g["decoders"]) and _none_zero(g["encoders"])
+
+
+def test_update_moves_selector_only_through_dynamics(setup):
+    """With the dynamics learning rate ~0, an update leaves the automaton (almost) as it was."""
+    ls, batch, _ = setup
+    cfg = learner.small_config(dynamics_lr=1e-30, num_epochs=1, num_minibatches=2)
+    new, _ = learner.update(ls, batch, jax.random.key(4), cfg)
+    for old, upd in zip(jax.tree.leaves(ls.params.network["selector"]),
+                        jax.tree.leaves(new.params.network["selector"])):
+        np.testing.assert_allclose(upd, old, atol=1e-20)
+    assert not np.allclose(new.params.network["actor"]["MLP_0"]["Dense_0"]["kernel"],
+                           ls.params.network["actor"]["MLP_0"]["Dense_0"]["kernel"])
