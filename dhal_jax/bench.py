@@ -109,10 +109,9 @@ def bench_train(args) -> dict:
     cfg = train.build_config(args.preset, train.parse_overrides(args.overrides),
                              devices=parallel.resolve_devices(args.devices))
     trainer = train.get_trainer(cfg)
-    ts = trainer.init_state()
-    rollout_compile = time.perf_counter()
-    jax.block_until_ready(trainer.rollout_only(ts))           # compile + warm-up
-    rollout_compile = time.perf_counter() - rollout_compile
+    ts = trainer.init_state(cfg.seed)
+    rollout_compile = trainer.compile_rollout(ts)
+    jax.block_until_ready(trainer.rollout_only(ts))           # warm-up
     start = time.perf_counter()
     jax.block_until_ready(trainer.rollout_only(ts))
     rollout_s = time.perf_counter() - start

@@ -1,4 +1,4 @@
-"""Evaluate a trained policy in the paper's test scenarios (paper Sec. V-D, Table III).
+"""Evaluate a trained policy in the paper's test scenarios (paper Sec. V, success-rate table).
 
     python -m dhal_jax.eval --checkpoint RUN --scenario all --episodes 10 --seed 0 --out eval.json
 
@@ -180,14 +180,16 @@ def scenario_list(name: str) -> tuple:
     return (name,)
 
 
-class _Parser(argparse.ArgumentParser):
+class OneLineParser(argparse.ArgumentParser):
+    """argparse that raises ConfigError (one line) instead of printing usage and exiting."""
+
     def error(self, message):
         raise ConfigError(message)
 
 
 def base_parser(prog: str, description: str) -> argparse.ArgumentParser:
     """Options shared by eval, play and sim2sim: --seed, --cycle-period, --command."""
-    p = _Parser(prog=prog, description=description)
+    p = OneLineParser(prog=prog, description=description)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--cycle-period", type=float, default=None,
                    help="T of the phase signal in s (default: the training value)")

@@ -17,7 +17,6 @@ in float64 numpy with no JAX or flax import.
 CLI: ``python -m dhal_jax.export --checkpoint RUN --out policy.npz``.
 """
 
-import argparse
 import json
 import re
 import sys
@@ -183,18 +182,17 @@ def numpy_policy(npz_path):
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m dhal_jax.export", description=__doc__.split("\n")[0])
+    from dhal_jax.eval import OneLineParser, cli_errors, load_skateboard_policy, print_error
+
+    parser = OneLineParser(prog="python -m dhal_jax.export", description=__doc__.split("\n")[0])
     parser.add_argument("--checkpoint", required=True, help="run dir or checkpoint dir")
     parser.add_argument("--out", default="policy.npz", help="output .npz (default policy.npz)")
-    args = parser.parse_args(argv)
-    from dhal_jax.io.checkpoints import CheckpointError, load_policy
-
     try:
-        policy = load_policy(args.checkpoint)
+        args = parser.parse_args(argv)
+        policy = load_skateboard_policy(args.checkpoint)
         path = export_policy(args.out, policy.params, policy.learner_config, policy.env_config)
-    except (CheckpointError, ValueError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    except cli_errors() as err:
+        return print_error(err)
     print(json.dumps({"exported": str(path), "iteration": policy.iteration}))
     return 0
 

@@ -8,7 +8,12 @@ env indices, running episode statistics) is split along its leading env axis, th
 (learner state, key, iteration counter) is replicated, ``learner.update(...,
 axis_name="devices")`` averages gradients and advantage statistics with ``pmean``, and the
 trainer ``pmean``s/``psum``s its metrics. Per-env random keys are ``fold_in``s of global env
-indices, so a run gives the same rollouts for any device count at the same total batch.
+indices, so a run gives the same rollouts for any device count at the same total batch. The
+update then matches a one-device run to float rounding when the minibatch split does not
+matter (``num_minibatches=1``) apart from the dynamics loss's noise samples, which are drawn
+per device (tests/test_parallel.py); otherwise each device shuffles its own envs into
+minibatches, which is statistically but not numerically the same. Checkpoints hold global
+arrays, so a run may resume on another device count.
 
 Multi-host (not testable on one machine): set ``DHAL_COORDINATOR_ADDRESS`` (host:port of
 process 0), ``DHAL_NUM_PROCESSES`` and ``DHAL_PROCESS_ID`` on every host and start the same

@@ -23,7 +23,9 @@ from dhal_jax.eval import (DEFAULT_COMMAND, SCENARIOS, base_parser, cli_errors,
                            load_skateboard_policy, parse_command, print_error, scenario_config,
                            summarize)
 from dhal_jax.io import plots
-from dhal_jax.io.mcap_log import write_rollout_mcap
+from dhal_jax.io.mcap_log import scene_boxes, write_rollout_mcap
+from dhal_jax.io.video import RenderError, select_gl_backend, write_rollout_video
+from dhal_jax.rollout import cached_env, episode, run_rollout
 
 SHIPPED_POLICY = Path(__file__).resolve().parent / "assets" / "policy"
 OUTPUTS = ("rollout.mcap", "rollout.mp4", "fig9_modes.png", "fig6_prediction.png", "fig10_tsne.png")
@@ -33,10 +35,9 @@ def play(params, learner_config, base_env_config, out_dir, seconds: float = 10.0
          scenario: str = "ceramic", cycle_period=None, command=DEFAULT_COMMAND, seed: int = 0,
          video: bool = True, width: int = 640, height: int = 480) -> dict:
     """One deterministic episode of ``scenario``; writes ``OUTPUTS`` into ``out_dir``."""
-    from dhal_jax.io.video import write_rollout_video
-    from dhal_jax.rollout import cached_env, episode, run_rollout
-
     cfg = scenario_config(base_env_config, scenario, seconds, cycle_period, command)
+    if video:
+        select_gl_backend()          # fail before the rollout if no OpenGL backend works
     env = cached_env("skateboard", cfg)
     initial, rec = run_rollout(env, params, learner_config, jax.random.PRNGKey(seed), 1,
                                cfg.episode_steps)
@@ -45,7 +46,7 @@ def play(params, learner_config, base_env_config, out_dir, seconds: float = 10.0
     out.mkdir(parents=True, exist_ok=True)
     k = learner_config.num_modes
     files = {
-        "mcap": write_rollout_mcap(out / "rollout.mcap", ep),
+        "mcap": write_rollout_mcap(out / "rollout.mcap", ep, scene_boxes(env.mj_model)),
         "fig9": plots.plot_modes(out / "fig9_modes.png", ep["time"], ep["q"], ep["mode"], k),
         "fig6": plots.plot_prediction(out / "fig6_prediction.png", ep["time"],
                                       ep["predicted_dynamics"], ep["actual_dynamics"], ep["mode"]),
@@ -84,7 +85,7 @@ def main(argv=None) -> int:
         summary = play(policy.params, policy.learner_config, policy.env_config, args.out,
                        args.seconds, args.scenario, args.cycle_period, command, args.seed,
                        video=not args.no_video)
-    except cli_errors() as err:
+    except cli_errors() + (RenderError,) as err:
         return print_error(err)
     print(json.dumps(summary, indent=2))
     return 0

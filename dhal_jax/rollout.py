@@ -23,6 +23,7 @@ the env auto-reset to (the world keeps only reward/done/metrics/dynamics of the 
 ``num_envs``).
 """
 
+import dataclasses
 import functools
 
 import jax
@@ -41,7 +42,7 @@ GROUPS = ("glide", "push", "sim2real")
 @functools.lru_cache(maxsize=8)
 def cached_env(name: str, config):
     """``envs.make(name, **fields of config)``, one object per (name, config): shared compiles."""
-    return make(name, **{k: getattr(config, k) for k in config.__dataclass_fields__})
+    return make(name, **{f.name: getattr(config, f.name) for f in dataclasses.fields(config)})
 
 
 def policy_extras(params, cfg, obs, mode) -> dict:

@@ -336,8 +336,9 @@ class Trainer:
         self._chunks = {}
         self._rollouts = None
 
-    def init_state(self) -> TrainState:
-        return self.placement.put(init_train_state(self.cfg, self.env))
+    def init_state(self, seed: int) -> TrainState:
+        cfg = dataclasses.replace(self.cfg, seed=seed)
+        return self.placement.put(init_train_state(cfg, self.env))
 
     def abstract_state(self) -> TrainState:
         shapes = jax.eval_shape(functools.partial(init_train_state, self.cfg, self.env))
@@ -359,13 +360,22 @@ class Trainer:
         self._chunks[length] = self._chunk_fn(ts, length).lower(ts).compile()
         return time.perf_counter() - start
 
-    def rollout_only(self, ts: TrainState):
-        """One rollout without the update (``bench train``'s raw env-step rate); returns
-        ``(state, metrics)``; ``ts`` is not donated."""
+    def _rollout_fn(self, ts: TrainState):
         if self._rollouts is None:
             self._rollouts = self.placement.jit(_rollout_only, ts, env=self.env, cfg=self.cfg,
                                                 donate=False)
-        return self._rollouts(ts)
+        return self._rollouts
+
+    def rollout_only(self, ts: TrainState):
+        """One rollout without the update (``bench train``'s raw env-step rate); returns
+        ``(state, metrics)``; ``ts`` is not donated."""
+        return self._rollout_fn(ts)(ts)
+
+    def compile_rollout(self, ts: TrainState) -> float:
+        """Compile ``rollout_only`` ahead of time; returns seconds."""
+        start = time.perf_counter()
+        self._rollouts = self._rollout_fn(ts).lower(ts).compile()
+        return time.perf_counter() - start
 
 
 def _rollout_only(ts, env, cfg, axis_name=None):
@@ -382,9 +392,9 @@ def _trainer_for(core: TrainConfig) -> Trainer:
 
 def get_trainer(cfg: TrainConfig) -> Trainer:
     """A ``Trainer`` shared by configs that differ only in iterations/chunk/logging fields
-    (so tests and resumed runs reuse compiled functions)."""
+    or the seed (so tests and resumed runs reuse compiled functions)."""
     core = dataclasses.replace(cfg, iterations=0, chunk=1, checkpoint_every=1,
-                               keep_checkpoints=1, tensorboard=False)
+                               keep_checkpoints=1, tensorboard=False, seed=0)
     return _trainer_for(core)
 
 
@@ -435,52 +445,60 @@ class TrainingDiverged(RuntimeError):
 
 def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=None) -> TrainState:
     """Train ``cfg`` in ``run_dir`` (new, or resumed from its latest checkpoint); progress
-    lines go to ``stream`` (default stdout)."""
+    lines go to ``stream`` (default stdout). Returns the final ``TrainState``."""
     run_dir = Path(run_dir)
-    stream = sys.stdout if stream is None else stream
     trainer = get_trainer(cfg)
     if not resume:
         run_dir.mkdir(parents=True, exist_ok=False)
     ckpt = Checkpointer(run_dir / "checkpoints", keep=cfg.keep_checkpoints, create=not resume)
-    if resume:
-        ts, meta = ckpt.restore(trainer.abstract_state())
-        check_matches(cfg, meta["config"])
-    else:
-        ts = trainer.init_state()
-    (run_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2) + "\n")
-    it = int(ts.iteration)
-    logger = MetricsLogger(run_dir, start_iteration=it, tensorboard=cfg.tensorboard, stream=stream)
-    rate = RateMeter()
-    last_saved = it if resume else None
     try:
-        while it < cfg.iterations:
-            n = min(cfg.chunk, cfg.iterations - it)
-            t0 = time.perf_counter()
-            new_ts, metrics = trainer.chunk(ts, n)
-            metrics = jax.device_get(metrics)
-            seconds = time.perf_counter() - t0
-            records = chunk_records(metrics, it, cfg, seconds)
-            bad = first_nonfinite(records)
-            if bad is not None:
-                logger.write(records[: bad[0] + 1])
-                kept = f"iteration {last_saved}" if last_saved is not None else "none"
-                raise TrainingDiverged(f"non-finite {bad[1]} at iteration {records[bad[0]]['iteration']}; "
-                                       f"stopped, last good checkpoint: {kept}")
-            logger.write(records)
-            rate.update(seconds, n)
-            ts, prev, it = new_ts, it, it + n
-            if it // cfg.checkpoint_every > prev // cfg.checkpoint_every or it == cfg.iterations:
-                save_checkpoint(ckpt, ts, cfg, it)
-                last_saved = it
-            rewards, ep_len = _chunk_summary(records)
-            logger.progress(progress_line(it, cfg.iterations, it * cfg.steps_per_iteration,
-                                          records[-1]["env_steps_per_s"], rewards, ep_len,
-                                          rate.eta(cfg.iterations - it)))
-        if last_saved != it:
-            save_checkpoint(ckpt, ts, cfg, it)
+        if resume:
+            ts, meta = ckpt.restore(trainer.abstract_state())
+            check_matches(cfg, meta["config"])
+        else:
+            ts = trainer.init_state(cfg.seed)
+        (run_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2) + "\n")
+        logger = MetricsLogger(run_dir, start_iteration=int(ts.iteration),
+                               tensorboard=cfg.tensorboard, stream=stream)
+        try:
+            return _train_loop(trainer, ckpt, logger, ts, cfg, resumed=resume)
+        finally:
+            logger.close()
     finally:
-        logger.close()
         ckpt.close()
+
+
+def _train_loop(trainer: Trainer, ckpt: Checkpointer, logger: MetricsLogger, ts: TrainState,
+                cfg: TrainConfig, resumed: bool) -> TrainState:
+    """Chunks until ``cfg.iterations``: log, check for NaN, checkpoint, print progress."""
+    it = int(ts.iteration)
+    rate = RateMeter()
+    last_saved = it if resumed else None
+    while it < cfg.iterations:
+        n = min(cfg.chunk, cfg.iterations - it)
+        t0 = time.perf_counter()
+        new_ts, metrics = trainer.chunk(ts, n)
+        metrics = jax.device_get(metrics)
+        seconds = time.perf_counter() - t0
+        records = chunk_records(metrics, it, cfg, seconds)
+        bad = first_nonfinite(records)
+        if bad is not None:         # keep the poisoned state out of the checkpoints
+            logger.write(records[: bad[0] + 1])
+            kept = f"iteration {last_saved}" if last_saved is not None else "none"
+            raise TrainingDiverged(f"non-finite {bad[1]} at iteration {records[bad[0]]['iteration']}; "
+                                   f"stopped, last good checkpoint: {kept}")
+        logger.write(records)
+        rate.update(seconds, n)
+        ts, prev, it = new_ts, it, it + n
+        if it // cfg.checkpoint_every > prev // cfg.checkpoint_every or it == cfg.iterations:
+            save_checkpoint(ckpt, ts, cfg, it)
+            last_saved = it
+        rewards, ep_len = _chunk_summary(records)
+        logger.progress(progress_line(it, cfg.iterations, it * cfg.steps_per_iteration,
+                                      records[-1]["env_steps_per_s"], rewards, ep_len,
+                                      rate.eta(cfg.iterations - it)))
+    if last_saved != it:
+        save_checkpoint(ckpt, ts, cfg, it)
     return ts
 
 

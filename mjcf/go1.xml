@@ -18,6 +18,10 @@
   ball joint (the reference's 3-DoF spherical joint, damping 0.5); its contents are
   skateboard.xml. Collisions: every geom has contype = conaffinity = 0; contacts are the
   explicit <pair>s below (free feet and shins vs deck) and in the scene files (ground).
+  Undesired-collision geoms are kept cheap for MJX: the trunk is a capsule (2 contacts with a
+  plane, a box would make 4) and each shin a sphere on its lower part (1 contact with the deck,
+  a shin capsule would make 2); on an H100 these cut the flat scene's constraint rows from 94
+  to 74.
 
   Keyframes (qpos in this model's order; ctrl = joint targets that hold the pose):
     glide: all four feet on the deck (robot.GLIDE_POSE), four wheels on the ground.
@@ -59,7 +63,8 @@
       <freejoint name="root"/>
       <inertial pos="0.0223 0.002 -0.0005" mass="6.204"
                 fullinertia="0.0168128557 0.063009565 0.0716547275 -0.0002296769 -0.0002945293 -4.18731e-05"/>
-      <geom name="trunk" type="box" size="0.1881 0.04675 0.057" mass="0" rgba="0.3 0.3 0.35 1"/>
+      <geom class="visual" type="box" size="0.1881 0.04675 0.057" rgba="0.3 0.3 0.35 1"/>
+      <geom name="trunk" class="collision" type="capsule" size="0.057 0.131" euler="0 1.5708 0"/>
       <site name="imu" pos="-0.01592 -0.06659 -0.00617" size="0.01"/>
       <camera name="track" pos="0.9 -1.4 0.4" xyaxes="0.84 0.54 0 -0.17 0.27 0.95" mode="trackcom"/>
       <body name="FR_hip" pos="0.1881 -0.04675 0">
@@ -77,7 +82,8 @@
             <inertial pos="0.0042986 0.00097668 -0.1461969" mass="0.195862"
                       fullinertia="0.00148448 0.00149764 3.6068e-05 -6.188e-07 -1.7721e-05 -3.566e-06"/>
             <joint name="FR_calf_joint" class="calf"/>
-            <geom name="FR_calf" class="collision" type="capsule" size="0.012" fromto="0 0 0 0 0 -0.18"/>
+            <geom class="visual" type="capsule" size="0.012" fromto="0 0 0 0 0 -0.19"/>
+            <geom name="FR_calf" class="collision" type="sphere" size="0.015" pos="0 0 -0.16"/>
             <geom name="FR_foot" class="foot"/>
           </body>
         </body>
@@ -97,7 +103,8 @@
             <inertial pos="0.0042986 0.00097668 -0.1461969" mass="0.195862"
                       fullinertia="0.00148448 0.00149764 3.6068e-05 -6.188e-07 -1.7721e-05 -3.566e-06"/>
             <joint name="FL_calf_joint" class="calf"/>
-            <geom name="FL_calf" class="collision" type="capsule" size="0.012" fromto="0 0 0 0 0 -0.18"/>
+            <geom class="visual" type="capsule" size="0.012" fromto="0 0 0 0 0 -0.19"/>
+            <geom name="FL_calf" class="collision" type="sphere" size="0.015" pos="0 0 -0.16"/>
             <geom name="FL_foot" class="foot"/>
             <!-- the skateboard: deck frame at the FL foot centre, passive ball joint -->
             <body name="deck" pos="0 0 -0.213">
@@ -122,7 +129,8 @@
             <inertial pos="0.0042986 0.00097668 -0.1461969" mass="0.195862"
                       fullinertia="0.00148448 0.00149764 3.6068e-05 -6.188e-07 -1.7721e-05 -3.566e-06"/>
             <joint name="RR_calf_joint" class="calf"/>
-            <geom name="RR_calf" class="collision" type="capsule" size="0.012" fromto="0 0 0 0 0 -0.18"/>
+            <geom class="visual" type="capsule" size="0.012" fromto="0 0 0 0 0 -0.19"/>
+            <geom name="RR_calf" class="collision" type="sphere" size="0.015" pos="0 0 -0.16"/>
             <geom name="RR_foot" class="foot"/>
           </body>
         </body>
@@ -142,7 +150,8 @@
             <inertial pos="0.0042986 0.00097668 -0.1461969" mass="0.195862"
                       fullinertia="0.00148448 0.00149764 3.6068e-05 -6.188e-07 -1.7721e-05 -3.566e-06"/>
             <joint name="RL_calf_joint" class="calf"/>
-            <geom name="RL_calf" class="collision" type="capsule" size="0.012" fromto="0 0 0 0 0 -0.18"/>
+            <geom class="visual" type="capsule" size="0.012" fromto="0 0 0 0 0 -0.19"/>
+            <geom name="RL_calf" class="collision" type="sphere" size="0.015" pos="0 0 -0.16"/>
             <geom name="RL_foot" class="foot"/>
           </body>
         </body>

@@ -123,12 +123,15 @@ def test_layout_check_names_the_leaf():
 
 
 def test_nan_stops_naming_the_iteration_and_keeps_last_good_checkpoint(tmp_path, capsys):
-    # 16 steps per iteration: the glide reward turns NaN at env step 40, i.e. in iteration 2
+    # 16 steps per iteration: the glide reward turns NaN at env step 56, i.e. in iteration 3,
+    # the second of the chunk (2, 3); a small learner keeps this extra compile cheap
     run_dir = tmp_path / "nan"
     argv = ["--preset", "toy", "--out", str(run_dir), "iterations=6", "chunk=2",
-            "checkpoint_every=2", "env.nan_reward_after_steps=40", "tensorboard=false"]
+            "checkpoint_every=2", "env.nan_reward_after_steps=56", "tensorboard=false",
+            "num_envs=4", "learner.num_modes=1", "learner.num_epochs=1", "learner.num_minibatches=1"]
     assert train.main(argv) == 1
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "at iteration 2" in err[0] and "last good checkpoint: iteration 2" in err[0]
+    assert len(err) == 1 and err[0].startswith("error: non-finite ") and " at iteration 3;" in err[0], err
+    assert "last good checkpoint: iteration 2" in err[0]
     assert sorted(int(p.name) for p in (run_dir / "checkpoints").iterdir()) == [2]
-    assert [r["iteration"] for r in records(run_dir)] == [0, 1, 2]
+    assert [r["iteration"] for r in records(run_dir)] == [0, 1, 2, 3]

@@ -3,8 +3,6 @@
 One jitted ``vmap(step)`` over 2 envs is shared by all tests (the compile dominates).
 """
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -12,6 +10,7 @@ import pytest
 
 from dhal_jax.config_utils import ConfigError
 from dhal_jax.envs import make, robot
+from dhal_jax.envs.config import EnvConfig
 from dhal_jax.envs.observations import CLEAN_SLICES, CRITIC_SLICES, FRAME_SLICES
 from dhal_jax.envs.randomization import DRParams
 from dhal_jax.envs.skateboard import SkateboardEnv
@@ -219,7 +218,7 @@ def test_env_model_applies_domain_randomisation(env):
 
 def test_every_scene_builds_for_mjx():
     for scene in ("slope", "step", "uneven"):
-        env = SkateboardEnv(dataclasses.replace(make("skateboard").config, scene=scene))
+        env = SkateboardEnv(EnvConfig(scene=scene))
         assert env.idx.force_other.shape[1] == env.mj_model.ngeom
 
 

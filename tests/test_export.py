@@ -7,7 +7,8 @@ import pytest
 
 from dhal_jax import export
 from dhal_jax.envs.types import ObsSpec
-from dhal_jax.learner import LearnerConfig, act, init_learner
+from dhal_jax.learner import LearnerConfig, act
+from rollout_fakes import fresh_params, save_fake_checkpoint
 
 SPEC = ObsSpec(history=20, frame=48, critic=16, dynamics=33, contacts=3, action=12)
 
@@ -23,7 +24,7 @@ def _sharpened(params):
 @pytest.fixture(scope="module", params=["beta", "gaussian"])
 def exported(request, tmp_path_factory):
     cfg = LearnerConfig(policy=request.param)
-    params = _sharpened(init_learner(jax.random.PRNGKey(3), SPEC, cfg).params)
+    params = _sharpened(fresh_params(SPEC, cfg, seed=3))
     path = export.export_policy(tmp_path_factory.mktemp("export") / "policy.npz", params, cfg)
     return cfg, params, path
 
@@ -70,8 +71,6 @@ def test_bad_inputs_are_clear_errors(exported, tmp_path):
 
 
 def test_cli_exports_a_checkpoint(exported, tmp_path, capsys):
-    from rollout_fakes import save_fake_checkpoint
-
     cfg, params, _ = exported
     run = save_fake_checkpoint(tmp_path / "run", params, cfg)
     out = tmp_path / "policy.npz"

@@ -141,6 +141,7 @@ def played(tmp_path_factory):
     return env, params, cfg, out, summary
 
 
+@pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")   # imageio starts ffmpeg (fork + exec)
 def test_play_writes_every_output(played):
     from dhal_jax.play import OUTPUTS
 
@@ -185,3 +186,14 @@ def test_play_cli_errors(monkeypatch, tmp_path, capsys):
     assert capsys.readouterr().err == "error: no shipped policy yet; pass --checkpoint\n"
     assert play.main(["--checkpoint", str(tmp_path), "--command", "fast"]) == 2
     assert "--command" in capsys.readouterr().err
+
+
+def test_no_working_backend_is_a_clear_error(monkeypatch):
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.setattr(video, "_probe", lambda backend: False)
+    video.select_gl_backend.cache_clear()
+    try:
+        with pytest.raises(video.RenderError, match="libosmesa6"):
+            video.select_gl_backend()
+    finally:
+        video.select_gl_backend.cache_clear()

@@ -79,6 +79,19 @@ _TRANSFORM = _obj({"timestamp": _TIME, "parent_frame_id": {"type": "string"},
                    "child_frame_id": {"type": "string"}, "translation": _VEC3, "rotation": _QUAT},
                   "foxglove.FrameTransform")
 _STRINGS = {"type": "array", "items": {"type": "string"}}
+_POSE = _obj({"position": _VEC3, "orientation": _QUAT}, "foxglove.Pose")
+_COLOR = _obj({"r": _NUM, "g": _NUM, "b": _NUM, "a": _NUM}, "foxglove.Color")
+_CUBE = _obj({"pose": _POSE, "size": _VEC3, "color": _COLOR}, "foxglove.CubePrimitive")
+_EMPTY = {"type": "array", "maxItems": 0}
+#: Primitive lists of a foxglove.SceneEntity; the log uses only cubes.
+_PRIMITIVES = ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models")
+_ENTITY = _obj({"timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"},
+                "lifetime": _TIME, "frame_locked": {"type": "boolean"}, "metadata": _EMPTY,
+                **{k: ({"type": "array", "items": _CUBE} if k == "cubes" else _EMPTY)
+                   for k in _PRIMITIVES}}, "foxglove.SceneEntity")
+SCENE_SCHEMA = _obj({"deletions": _EMPTY, "entities": {"type": "array", "items": _ENTITY}},
+                    "foxglove.SceneUpdate", "trunk and deck boxes; the trunk shows the mode colour")
+_DECK_COLOR = (0.55, 0.33, 0.16)
 
 
 def channel_schemas(num_modes: int) -> dict:
@@ -119,6 +132,35 @@ def channel_schemas(num_modes: int) -> dict:
                                            "done": bool_map},
                                           "dhal.Episode", "control step index and episode end")),
     }
+
+
+def scene_boxes(model) -> dict:
+    """``{frame: (centre in the frame (3,), full size (3,))}`` of the trunk and deck box geoms."""
+    import mujoco
+
+    out = {}
+    for frame in ("trunk", "deck"):
+        geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, frame)
+        if geom < 0 or model.geom_type[geom] != mujoco.mjtGeom.mjGEOM_BOX:
+            raise ValueError(f"model has no box geom named {frame!r}")
+        out[frame] = (np.array(model.geom_pos[geom]), 2.0 * np.array(model.geom_size[geom]))
+    return out
+
+
+def _scene_message(boxes: dict, stamp: dict, mode: int) -> dict:
+    from dhal_jax.io.plots import mode_color
+
+    colors = {"trunk": mode_color(mode), "deck": _DECK_COLOR}
+    entities = []
+    for frame, (centre, size) in boxes.items():
+        r, g, b = colors[frame]
+        cube = {"pose": {"position": _xyz(centre), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+                "size": _xyz(size), "color": {"r": r, "g": g, "b": b, "a": 0.9}}
+        entity = {"timestamp": stamp, "frame_id": frame, "id": frame, "lifetime": _time(0),
+                  "frame_locked": True, "metadata": []}
+        entity.update({k: [cube] if k == "cubes" else [] for k in _PRIMITIVES})
+        entities.append(entity)
+    return {"deletions": [], "entities": entities}
 
 
 def check_rollout_fields(steps: dict) -> int:
@@ -203,14 +245,18 @@ def atomic_path(path):
             tmp.unlink()
 
 
-def write_rollout_mcap(path, steps: dict, start_ns: int = 0) -> Path:
+def write_rollout_mcap(path, steps: dict, boxes: dict | None = None, start_ns: int = 0) -> Path:
     """Write a rollout (``ROLLOUT_FIELDS`` arrays) as an MCAP log at ``path``; returns the path.
 
+    ``boxes`` (``scene_boxes(model)``) adds a ``/scene`` channel (``foxglove.SceneUpdate``):
+    trunk and deck boxes in their frames, the trunk coloured by the current mode.
     Log and publish times are ``start_ns + time * 1e9`` (simulation time since the start).
     """
     length = check_rollout_fields(steps)
     steps = {k: np.asarray(v) for k, v in steps.items()}
     schemas = channel_schemas(int(steps["mode_probs"].shape[-1]))
+    if boxes is not None:
+        schemas["/scene"] = ("foxglove.SceneUpdate", SCENE_SCHEMA)
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as stream:
             writer = Writer(stream)
@@ -223,7 +269,10 @@ def write_rollout_mcap(path, steps: dict, start_ns: int = 0) -> Path:
                                                           schema_id=sid)
             for t in range(length):
                 stamp = start_ns + int(round(float(steps["time"][t]) * 1e9))
-                for topic, message in step_messages(steps, t, stamp).items():
+                messages = step_messages(steps, t, stamp)
+                if boxes is not None:
+                    messages["/scene"] = _scene_message(boxes, _time(stamp), int(steps["mode"][t]))
+                for topic, message in messages.items():
                     writer.add_message(channels[topic], log_time=stamp, publish_time=stamp,
                                        data=json.dumps(message).encode(), sequence=t)
             writer.finish()

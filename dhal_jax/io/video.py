@@ -15,6 +15,7 @@ import importlib
 import os
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import imageio.v2 as imageio
@@ -49,7 +50,7 @@ def _probe(backend: str) -> bool:
     env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
     try:
         result = subprocess.run([sys.executable, "-c", _PROBE.format(backend=backend)], env=env,
-                                capture_output=True, timeout=120)
+                                capture_output=True, timeout=120, close_fds=False)  # posix_spawn, no fork
     except subprocess.TimeoutExpired:
         return False
     return result.returncode == 0
@@ -168,7 +169,11 @@ def write_rollout_video(path, model: mujoco.MjModel, qpos, mode, mode_probs=None
     if width % 16 or height % 16:
         raise ValueError(f"video width and height must be multiples of 16, got {width}x{height}")
     fps = 1.0 / (control_dt * stride)
-    with atomic_path(path) as tmp, OffscreenRenderer(model, width, height, track_body) as renderer:
+    with atomic_path(path) as tmp, OffscreenRenderer(model, width, height, track_body) as renderer, \
+            warnings.catch_warnings():
+        # imageio-ffmpeg starts ffmpeg with a preexec_fn (fork + exec); JAX's fork warning
+        # does not apply to a child that only execs.
+        warnings.filterwarnings("ignore", "os.fork", RuntimeWarning)
         writer = imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7, macro_block_size=16,
                                     ffmpeg_log_level="error")
         try:

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# One resumable training chunk on the device GPU (docs/training.md).
+#   bash experiments/train_chunk.sh RUN_NAME SECONDS [key=value ...]
+# Resumes runs/RUN_NAME from carried/RUN_NAME.tgz when present, trains for at most SECONDS
+# (then stops; the last checkpoint survives), packs the run into $OUT/RUN_NAME.tgz.
+set -u
+name=$1; seconds=$2; shift 2
+. experiments/device_setup.sh || exit 1
+mkdir -p runs
+if [ -f "carried/$name.tgz" ]; then
+  tar xzf "carried/$name.tgz" -C runs
+  timeout --signal=INT "$seconds" python3 -m dhal_jax.train --resume "runs/$name" "$@"
+else
+  timeout --signal=INT "$seconds" python3 -m dhal_jax.train --preset paper --out "runs/$name" "$@"
+fi
+echo "train exit: $?"
+tar czf "$OUT/$name.tgz" -C runs "$name"
+ls -la "$OUT"
