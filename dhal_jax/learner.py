@@ -32,7 +32,7 @@ from flax import struct
 from dhal_jax.config_utils import check, replace_checked
 from dhal_jax.envs.types import ObsSpec
 from dhal_jax.models.automaton import greedy_mode, mode_entropy, sample_mode, select_mode
-from dhal_jax.models.networks import DHALNetwork
+from dhal_jax.models.networks import VAE_ACTIVATIONS, DHALNetwork
 from dhal_jax.models.vae import conv_output_length, gaussian_kl, reconstruction_terms, reparameterise
 from dhal_jax.ppo import losses
 from dhal_jax.ppo.gae import gae
@@ -42,7 +42,7 @@ POLICIES = ("beta", "gaussian")
 CRITICS = ("multi", "single", "single_transfer")
 ACTOR_INPUTS = ("dhal", "privileged")
 LR_SCHEDULES = ("adaptive", "fixed")
-MODE_GATINGS = ("loss", "output")
+MODE_GATINGS = ("loss", "output", "expected")
 #: Parameter groups each optimiser updates (top-level keys of the network params).
 PPO_GROUPS = ("actor", "critics", "encoders")
 DYNAMICS_GROUPS = ("selector", "encoders", "decoders")
@@ -61,6 +61,7 @@ class LearnerConfig:
     encoder_strides: tuple = (2, 2)
     encoder_hidden: int = 64
     decoder_hidden: tuple = (64, 128, 256)
+    vae_activation: str = "elu"             # "linear": per-mode linear models (SLDS check)
     vae_beta: float = 1e-2                  # paper table; reference code 0.9
     contact_coef: float = 0.8
     mode_entropy_coef: float = 0.01         # H(p) is minimised
@@ -102,6 +103,8 @@ class LearnerConfig:
         for name in ("selector_hidden", "decoder_hidden", "actor_hidden", "critic_hidden",
                      "encoder_channels", "encoder_kernels", "encoder_strides"):
             check(all(int(v) >= 1 for v in getattr(self, name)), f"{name} entries must be >= 1")
+        check(self.vae_activation in VAE_ACTIVATIONS,
+              f"unknown vae_activation {self.vae_activation!r}; choose one of {', '.join(VAE_ACTIVATIONS)}")
         check(self.vae_beta >= 0, f"vae_beta must be >= 0, got {self.vae_beta}")
         check(self.contact_coef >= 0, f"contact_coef must be >= 0, got {self.contact_coef}")
         check(self.dynamics_lr > 0, f"dynamics_lr must be > 0, got {self.dynamics_lr}")
@@ -350,7 +353,9 @@ def dynamics_loss(params: Params, history: jax.Array, target: jax.Array, key: ja
         return select_mode(onehot, per_mode[..., None])[..., 0]
 
     dim = params.obs_spec.dynamics
-    if cfg.mode_gating == "loss":
+    if cfg.mode_gating == "expected":
+        onehot = jax.nn.softmax(logits, axis=-1)
+    if cfg.mode_gating in ("loss", "expected"):
         mse, bce = (gate(x) for x in reconstruction_terms(frame_k, contact_k, target[None], dim))
     else:
         mse, bce = reconstruction_terms(select_mode(onehot, frame_k), select_mode(onehot, contact_k), target, dim)

@@ -36,8 +36,6 @@ from dhal_jax.envs.math import quat_rotate_inverse
 from dhal_jax.models.automaton import select_mode
 from dhal_jax.models.networks import DHALNetwork
 
-GROUPS = ("glide", "push", "sim2real")
-
 
 @functools.lru_cache(maxsize=8)
 def cached_env(name: str, config):
@@ -78,7 +76,7 @@ def _record(state, nxt, action, info, extras, t, dt) -> dict:
         "action": action, "actual_dynamics": nxt.obs["dynamics"],
         "foot_board_contact": contacts.on_board, "foot_ground_contact": contacts.ground,
         "wheel_contact": contacts.wheels,
-        "reward": jnp.stack([nxt.reward[g] for g in GROUPS], axis=-1),
+        "reward": jnp.stack([nxt.reward[g] for g in learner_lib.REWARD_GROUPS], axis=-1),
         "done": nxt.done, "truncation": nxt.info["truncation"],
     }
     rec.update(extras)

@@ -29,14 +29,12 @@ from dhal_jax.envs.observations import actor_frame, clean_frame, critic_obs, fil
 from dhal_jax.envs.phase import phase_init, phase_step, phase_value
 from dhal_jax.envs.randomization import rolling_friction_force, sample_dr
 from dhal_jax.envs.sim import SceneIndex, load_scene
+from dhal_jax.envs.skateboard import RESET_KEYS
 from dhal_jax.envs.termination import check_termination
 from dhal_jax.envs.types import SimFrame
 from dhal_jax.eval import (DEFAULT_COMMAND, cli_errors, load_skateboard_policy, parse_command,
                            parser, print_error, scenario_config, scenario_list, summarize, write_json)
 from dhal_jax.learner import act
-
-#: Keyframes of mjcf/go1.xml the world resets to (same order as envs/skateboard.RESET_KEYS).
-RESET_KEYS = ("glide", "push")
 
 
 def _rotate_inverse(quat, v):

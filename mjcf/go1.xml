@@ -20,8 +20,8 @@
   explicit <pair>s below (free feet and shins vs deck) and in the scene files (ground).
   Undesired-collision geoms are kept cheap for MJX: the trunk is a capsule (2 contacts with a
   plane, a box would make 4) and each shin a sphere on its lower part (1 contact with the deck,
-  a shin capsule would make 2); on an H100 these cut the flat scene's constraint rows from 94
-  to 74.
+  a shin capsule would make 2): the flat scene has 74 constraint rows instead of 94
+  (H100, 4096 envs: the trunk capsule alone took raw physics from 1.21M to 1.27M steps/s).
 
   Keyframes (qpos in this model's order; ctrl = joint targets that hold the pose):
     glide: all four feet on the deck (robot.GLIDE_POSE), four wheels on the ground.

@@ -112,7 +112,7 @@ def test_crash_mid_write_leaves_old_log(tmp_path, monkeypatch):
 def test_scene_channel_boxes_follow_the_mode(tmp_path):
     model = mujoco.MjModel.from_xml_path(str(MJCF_DIR / "scene_flat.xml"))
     boxes = scene_boxes(model)
-    np.testing.assert_allclose(boxes["deck"][1], [0.75, 0.25, 0.02], rtol=1e-6)
+    np.testing.assert_allclose(boxes["deck"][2], [0.75, 0.25, 0.02], rtol=1e-6)
     steps = synthetic_rollout(length=12)
     path = write_rollout_mcap(tmp_path / "scene.mcap", steps, boxes)
     with open(path, "rb") as f:

@@ -162,3 +162,18 @@ def test_model_numbers_match_robot_constants(flat):
     wheel_ids = [m.geom(w).id for w in robot.WHEEL_GEOMS]
     assert all(m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE for g in wheel_ids)
     assert np.all(m.geom_contype == 0) and np.all(m.geom_conaffinity == 0), "contacts must be explicit pairs"
+
+
+def test_upside_down_trunk_lands_on_the_floor(flat):
+    """The trunk's collision capsule meets the floor (the undesired-collision pair exists)."""
+    m = flat
+    d = keyframe(m, "glide")
+    d.qpos[2] = 0.3
+    d.qpos[3:7] = [0.0, 1.0, 0.0, 0.0]   # rolled 180 deg: back down
+    run(m, d, 1.0)
+    assert frozenset(("trunk", "floor")) in contact_pairs(m, d)
+    assert d.xpos[m.body("trunk").id][2] < 0.1
+    shins = {f"{leg}_calf" for leg in robot.FREE_FEET}
+    pairs = [{m.geom(m.pair_geom1[i]).name, m.geom(m.pair_geom2[i]).name} for i in range(m.npair)]
+    with_deck = {name for p in pairs if "deck" in p for name in p} - {"deck"}
+    assert with_deck == shins | {f"{leg}_foot" for leg in robot.FREE_FEET}

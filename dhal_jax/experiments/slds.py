@@ -47,6 +47,9 @@ class SLDSConfig:
     learning_rate: float = 2e-3
     vae_beta: float = 1e-3
     mode_entropy_coef: float = 0.01
+    mode_balance_coef: float = 1.0
+    mode_gating: str = "output"
+    vae_activation: str = "linear"
     seed: int = 0
 
     def __post_init__(self):
@@ -96,6 +99,8 @@ def learner_config(num_modes: int, cfg: SLDSConfig) -> learner.LearnerConfig:
     """The skateboard learner's modules at their paper sizes (actor/critics tiny: unused)."""
     return learner.LearnerConfig(num_modes=num_modes, vae_beta=cfg.vae_beta,
                                  mode_entropy_coef=cfg.mode_entropy_coef,
+                                 mode_balance_coef=cfg.mode_balance_coef, mode_gating=cfg.mode_gating,
+                                 vae_activation=cfg.vae_activation,
                                  actor_hidden=(8,), critic_hidden=(8,))
 
 

@@ -135,15 +135,20 @@ def channel_schemas(num_modes: int) -> dict:
 
 
 def scene_boxes(model) -> dict:
-    """``{frame: (centre in the frame (3,), full size (3,))}`` of the trunk and deck box geoms."""
+    """``{frame: (centre (3,), orientation wxyz (4,), full size (3,))}`` in the frame: the
+    largest box geom of the ``trunk`` and ``deck`` bodies (visual or collision)."""
     import mujoco
 
     out = {}
     for frame in ("trunk", "deck"):
-        geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, frame)
-        if geom < 0 or model.geom_type[geom] != mujoco.mjtGeom.mjGEOM_BOX:
-            raise ValueError(f"model has no box geom named {frame!r}")
-        out[frame] = (np.array(model.geom_pos[geom]), 2.0 * np.array(model.geom_size[geom]))
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, frame)
+        boxes = [g for g in range(model.ngeom) if model.geom_bodyid[g] == body
+                 and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX] if body >= 0 else []
+        if not boxes:
+            raise ValueError(f"model has no body {frame!r} with a box geom")
+        geom = max(boxes, key=lambda g: float(np.prod(model.geom_size[g])))
+        out[frame] = (np.array(model.geom_pos[geom]), np.array(model.geom_quat[geom]),
+                      2.0 * np.array(model.geom_size[geom]))
     return out
 
 
@@ -152,9 +157,9 @@ def _scene_message(boxes: dict, stamp: dict, mode: int) -> dict:
 
     colors = {"trunk": mode_color(mode), "deck": _DECK_COLOR}
     entities = []
-    for frame, (centre, size) in boxes.items():
+    for frame, (centre, quat, size) in boxes.items():
         r, g, b = colors[frame]
-        cube = {"pose": {"position": _xyz(centre), "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+        cube = {"pose": {"position": _xyz(centre), "orientation": _xyzw(quat)},
                 "size": _xyz(size), "color": {"r": r, "g": g, "b": b, "a": 0.9}}
         entity = {"timestamp": stamp, "frame_id": frame, "id": frame, "lifetime": _time(0),
                   "frame_locked": True, "metadata": []}
