@@ -26,7 +26,7 @@ def _assert_uniform(x, lo, hi):
 
 
 def test_samples_lie_in_the_appendix_ranges():
-    cfg = EnvConfig()
+    cfg = EnvConfig(rolling_friction=True)
     dr = _samples(cfg)
     _assert_uniform(dr.friction, 0.6, 2.0)
     _assert_uniform(dr.added_mass, 0.0, 3.0)
@@ -42,7 +42,7 @@ def test_samples_lie_in_the_appendix_ranges():
 
 
 def test_samples_differ_across_keys_and_pieces():
-    dr = _samples(EnvConfig())
+    dr = _samples(EnvConfig(rolling_friction=True))
     for name in ("friction", "added_mass", "rolling_force"):
         assert len(np.unique(getattr(dr, name))) > 0.99 * N
     assert not np.allclose(dr.kp_scale, dr.kd_scale)
@@ -51,7 +51,7 @@ def test_samples_differ_across_keys_and_pieces():
 
 
 def test_nominal_values_without_randomisation():
-    dr = _samples(EnvConfig(randomize=False))
+    dr = _samples(EnvConfig(randomize=False, rolling_friction=True))
     np.testing.assert_array_equal(dr.friction, 1.0)
     np.testing.assert_array_equal(dr.added_mass, 0.0)
     np.testing.assert_array_equal(dr.com_offset, 0.0)
@@ -59,7 +59,7 @@ def test_nominal_values_without_randomisation():
     np.testing.assert_array_equal(dr.kd_scale, 1.0)
     np.testing.assert_array_equal(dr.delay_substeps, 0)
     np.testing.assert_array_equal(dr.rolling_force, 17.5)
-    assert np.all(_samples(EnvConfig(randomize=False, rolling_friction=False)).rolling_force == 0.0)
+    assert np.all(_samples(EnvConfig(randomize=False)).rolling_force == 0.0)  # off by default
 
 
 def test_single_pieces_switch_off():

@@ -64,7 +64,13 @@ class EnvConfig:
     push_interval_s: float = 8.0
     push_max_vel: float = 0.5
     action_delay_range_s: tuple = (0.0, 0.02)
-    rolling_friction: bool = True
+    # The paper's rolling-friction compensation (appendix) pushes the deck *along* its velocity,
+    # making up for Isaac Gym's poorly rolling wheels. MuJoCo's wheels roll almost freely: with
+    # the paper's 17.5 N a gliding board goes from 1 m/s to 3.8 m/s in 3 s (0.8 m/s without),
+    # so it is off by default here. rolling_sign -1 turns the same force into a resistance
+    # (the "carpet" evaluation scenario).
+    rolling_friction: bool = False
+    rolling_sign: float = 1.0           # +1: paper's formula (along velocity), -1: resistance
     rolling_force_range: tuple = (10.0, 25.0)
     rolling_speed_threshold: float = 0.3
     # --- termination ---
@@ -90,6 +96,7 @@ class EnvConfig:
                      "rolling_force_range"):
             lo, hi = getattr(self, name)
             check(lo <= hi, f"{name} must be (low, high) with low <= high, got {(lo, hi)}")
+        check(self.rolling_sign in (1.0, -1.0), f"rolling_sign must be 1 or -1, got {self.rolling_sign}")
         check(self.friction_range[0] > 0, f"friction_range must be positive, got {self.friction_range}")
         check(self.action_delay_range_s[0] >= 0, "action_delay_range_s must be >= 0")
         lo, hi = self.delay_substeps_range
