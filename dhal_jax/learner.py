@@ -32,7 +32,7 @@ from flax import struct
 from dhal_jax.config_utils import check, replace_checked
 from dhal_jax.envs.types import ObsSpec
 from dhal_jax.models.automaton import greedy_mode, mode_entropy, sample_mode, select_mode
-from dhal_jax.models.networks import VAE_ACTIVATIONS, DHALNetwork
+from dhal_jax.models.networks import DHALNetwork
 from dhal_jax.models.vae import conv_output_length, gaussian_kl, reconstruction_terms, reparameterise
 from dhal_jax.ppo import losses
 from dhal_jax.ppo.gae import gae
@@ -42,7 +42,6 @@ POLICIES = ("beta", "gaussian")
 CRITICS = ("multi", "single", "single_transfer")
 ACTOR_INPUTS = ("dhal", "privileged")
 LR_SCHEDULES = ("adaptive", "fixed")
-MODE_GATINGS = ("loss", "output", "expected")
 #: Parameter groups each optimiser updates (top-level keys of the network params).
 PPO_GROUPS = ("actor", "critics", "encoders")
 DYNAMICS_GROUPS = ("selector", "encoders", "decoders")
@@ -61,13 +60,11 @@ class LearnerConfig:
     encoder_strides: tuple = (2, 2)
     encoder_hidden: int = 64
     decoder_hidden: tuple = (64, 128, 256)
-    vae_activation: str = "elu"             # "linear": per-mode linear models (SLDS check)
     vae_beta: float = 1e-2                  # paper table; reference code 0.9
     contact_coef: float = 0.8
     mode_entropy_coef: float = 0.01         # H(p) is minimised
     dynamics_lr: float = 1e-3
-    mode_balance_coef: float = 0.0         # not in the paper: + coef x (log K - H(batch-mean p))
-    mode_gating: str = "loss"               # "output": gate decoder outputs (eq. 7); see dynamics_loss
+    mode_balance_coef: float = 0.0          # not in the paper: + coef x (log K - H(batch-mean p))
     # --- actor and critics ---
     actor_hidden: tuple = (512, 256, 128)
     critic_hidden: tuple = (512, 256, 128)
@@ -103,13 +100,10 @@ class LearnerConfig:
         for name in ("selector_hidden", "decoder_hidden", "actor_hidden", "critic_hidden",
                      "encoder_channels", "encoder_kernels", "encoder_strides"):
             check(all(int(v) >= 1 for v in getattr(self, name)), f"{name} entries must be >= 1")
-        check(self.vae_activation in VAE_ACTIVATIONS,
-              f"unknown vae_activation {self.vae_activation!r}; choose one of {', '.join(VAE_ACTIVATIONS)}")
+        check(self.mode_balance_coef >= 0, f"mode_balance_coef must be >= 0, got {self.mode_balance_coef}")
         check(self.vae_beta >= 0, f"vae_beta must be >= 0, got {self.vae_beta}")
         check(self.contact_coef >= 0, f"contact_coef must be >= 0, got {self.contact_coef}")
         check(self.dynamics_lr > 0, f"dynamics_lr must be > 0, got {self.dynamics_lr}")
-        check(self.mode_gating in MODE_GATINGS,
-              f"unknown mode_gating {self.mode_gating!r}; choose one of {', '.join(MODE_GATINGS)}")
         check(self.policy in POLICIES, f"unknown policy {self.policy!r}; choose one of {', '.join(POLICIES)}")
         check(self.action_bound > 0, f"action_bound must be > 0, got {self.action_bound}")
         check(self.critic in CRITICS, f"unknown critic {self.critic!r}; choose one of {', '.join(CRITICS)}")
@@ -337,29 +331,19 @@ def ppo_loss(params: Params, mb: Minibatch, cfg: LearnerConfig):
 def dynamics_loss(params: Params, history: jax.Array, target: jax.Array, key: jax.Array, cfg: LearnerConfig):
     """L_DHA = MSE + contact_coef BCE + vae_beta KL + mode_entropy_coef H(p) (eqs. 8-9).
 
-    The mode is a straight-through categorical sample, so the automaton learns which mode's
-    VAE predicts the next clean frame best. ``cfg.mode_gating``: "output" gates the decoder
-    outputs with the one-hot (eq. 7) before the loss; "loss" gates each mode's loss terms
-    instead (same forward value; the straight-through gradient on p is then each mode's own
-    loss, i.e. the gradient of the expected loss E_p[L_i]).
+    The mode is a straight-through categorical sample gating every mode's decoder output
+    (eq. 7; each mode decodes a sample of its own latent) and KL, so the automaton learns
+    which mode's VAE predicts the next clean frame best. ``mode_balance_coef`` (off in the
+    paper) adds log K - H(batch-mean p), which keeps every mode in use.
     """
     mode_key, z_key = jax.random.split(key)
     logits = _apply(params, cfg, "mode_logits", history)
     onehot = sample_mode(logits, mode_key, cfg.gumbel_tau)
     mu, logvar = _apply(params, cfg, "encode", history)
     frame_k, contact_k = _apply(params, cfg, "decode", reparameterise(z_key, mu, logvar))
-
-    def gate(per_mode):
-        return select_mode(onehot, per_mode[..., None])[..., 0]
-
-    dim = params.obs_spec.dynamics
-    if cfg.mode_gating == "expected":
-        onehot = jax.nn.softmax(logits, axis=-1)
-    if cfg.mode_gating in ("loss", "expected"):
-        mse, bce = (gate(x) for x in reconstruction_terms(frame_k, contact_k, target[None], dim))
-    else:
-        mse, bce = reconstruction_terms(select_mode(onehot, frame_k), select_mode(onehot, contact_k), target, dim)
-    kl = gate(gaussian_kl(mu, logvar))
+    mse, bce = reconstruction_terms(select_mode(onehot, frame_k), select_mode(onehot, contact_k),
+                                    target, params.obs_spec.dynamics)
+    kl = select_mode(onehot, gaussian_kl(mu, logvar)[..., None])[..., 0]
     entropy = mode_entropy(logits)
     mse, bce, kl, entropy = (jnp.mean(x) for x in (mse, bce, kl, entropy))
     loss = mse + cfg.contact_coef * bce + cfg.vae_beta * kl + cfg.mode_entropy_coef * entropy

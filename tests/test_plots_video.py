@@ -69,6 +69,9 @@ def test_training_curves(tmp_path):
     assert plots.reward_group_keys(plots.read_metrics(metrics)) == {
         "glide": "reward/glide", "push": "reward/push", "sim2real": "reward/sim2real"}
     assert _is_png(plots.plot_training_curves(tmp_path / "curves.png", metrics))
+    assert plots.main([str(tmp_path), "--out", str(tmp_path / "cli.png")]) == 0
+    assert _is_png(tmp_path / "cli.png")
+    assert plots.main([str(tmp_path / "missing")]) == 2
     bad = tmp_path / "bad.jsonl"
     bad.write_text('{"lr": 1}\n')
     with pytest.raises(ValueError, match="no reward-group"):

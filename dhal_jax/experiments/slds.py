@@ -1,7 +1,7 @@
 """Hybrid-system check (paper appendix, "Hybrid Dynamics automata Validation"): a switching
 linear dynamical system with known modes.
 
-A linear state x (8-D) with three modes x' = A_m x + noise (A_m distinct stable
+A linear 2-D state x with three modes x' = A_m x + noise (A_m distinct stable
 rotation/contraction matrices), switched by an observed, slowly drifting variable s (like the
 skateboard's phase): mode = floor(s), the automaton's guard.
 The learner's automaton + per-mode beta-VAEs (the same modules and ``dynamics_loss`` as in
@@ -28,8 +28,10 @@ from dhal_jax import learner
 from dhal_jax.config_utils import ConfigError, check, parse_value, replace_checked
 from dhal_jax.envs.types import ObsSpec
 
-#: Number of true modes (mode = floor(s) of the switching variable s in [0, NUM_MODES)).
-NUM_MODES = 3
+#: Per true mode: rotation angle (rad) and contraction of A_m = contraction x R(angle).
+MODES = ((0.5, 0.98), (-0.5, 0.98), (0.0, 0.8))
+NUM_MODES = len(MODES)
+STATE_DIM = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -38,18 +40,14 @@ class SLDSConfig:
     num_test: int = 64           # held-out sequences
     length: int = 60             # transitions per sequence
     history: int = 12            # window fed to automaton and encoders
-    state_dim: int = 8           # size of the linear state x
-    contraction: float = 0.98    # |eigenvalues| of every A_m
     switch_speed: float = 0.07   # mean growth of the switching variable s per step
     noise: float = 0.02          # process noise std
-    steps: int = 1500            # optimiser steps
+    steps: int = 800             # optimiser steps
     batch_size: int = 128
     learning_rate: float = 2e-3
     vae_beta: float = 1e-3
     mode_entropy_coef: float = 0.01
-    mode_balance_coef: float = 1.0
-    mode_gating: str = "output"
-    vae_activation: str = "linear"
+    mode_balance_coef: float = 1.0   # without it the automaton falls onto one mode
     seed: int = 0
 
     def __post_init__(self):
@@ -59,25 +57,25 @@ class SLDSConfig:
         check(self.switch_speed > 0, f"switch_speed must be > 0, got {self.switch_speed}")
         check(self.noise >= 0, f"noise must be >= 0, got {self.noise}")
         check(self.learning_rate > 0, f"learning_rate must be > 0, got {self.learning_rate}")
+        check(self.mode_balance_coef >= 0, f"mode_balance_coef must be >= 0, got {self.mode_balance_coef}")
 
 
-def mode_matrices(cfg: SLDSConfig) -> np.ndarray:
-    """A_m (K, D, D) = contraction x a random rotation (fixed seed: the same system every run)."""
-    rng = np.random.default_rng(1234)
-    q = [np.linalg.qr(rng.standard_normal((cfg.state_dim, cfg.state_dim)))[0] for _ in range(NUM_MODES)]
-    return (cfg.contraction * np.stack(q)).astype(np.float32)
+def mode_matrices() -> np.ndarray:
+    """A_m (K, 2, 2) = contraction x rotation."""
+    return np.array([r * np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]) for a, r in MODES],
+                    np.float32)
 
 
 def simulate(rng: np.random.Generator, num: int, cfg: SLDSConfig):
-    """Frames (num, length + 1, D + 1) = (x, s) and true modes (num, length) of t -> t + 1.
+    """Frames (num, length + 1, 3) = (x, s) and true modes (num, length) of transition t -> t + 1.
 
     The observed switching variable s in [0, K) drifts upwards (wrapping) and the mode is
     floor(s) (the automaton's guard); x' = A_m x + noise.
     """
-    mats, d = mode_matrices(cfg), cfg.state_dim
+    mats, d = mode_matrices(), STATE_DIM
     frames = np.zeros((num, cfg.length + 1, d + 1), np.float32)
     m = np.zeros((num, cfg.length), np.int64)
-    frames[:, 0, :d] = rng.standard_normal((num, d))
+    frames[:, 0, :d] = rng.uniform(-2.0, 2.0, (num, d))
     frames[:, 0, d] = rng.uniform(0.0, NUM_MODES, num)
     for t in range(cfg.length):
         x, s = frames[:, t, :d], frames[:, t, d]
@@ -99,15 +97,13 @@ def learner_config(num_modes: int, cfg: SLDSConfig) -> learner.LearnerConfig:
     """The skateboard learner's modules at their paper sizes (actor/critics tiny: unused)."""
     return learner.LearnerConfig(num_modes=num_modes, vae_beta=cfg.vae_beta,
                                  mode_entropy_coef=cfg.mode_entropy_coef,
-                                 mode_balance_coef=cfg.mode_balance_coef, mode_gating=cfg.mode_gating,
-                                 vae_activation=cfg.vae_activation,
+                                 mode_balance_coef=cfg.mode_balance_coef,
                                  actor_hidden=(8,), critic_hidden=(8,))
 
 
 def fit(key, hist, target, lcfg: learner.LearnerConfig, cfg: SLDSConfig) -> learner.Params:
     """Adam on ``learner.dynamics_loss`` over random minibatches (one lax.scan)."""
-    spec = ObsSpec(history=cfg.history, frame=cfg.state_dim + 1, critic=1, dynamics=cfg.state_dim, contacts=0,
-                   action=1)
+    spec = ObsSpec(history=cfg.history, frame=STATE_DIM + 1, critic=1, dynamics=STATE_DIM, contacts=0, action=1)
     init_key, train_key = jax.random.split(key)
     params = learner.init_learner(init_key, spec, lcfg).params
     tx = optax.adam(cfg.learning_rate)

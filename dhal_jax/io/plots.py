@@ -231,3 +231,26 @@ def plot_training_curves(path, metrics_path, x_key: str | None = None) -> Path:
     fig.suptitle("Reward groups during training")
     fig.tight_layout()
     return _save(fig, path)
+
+
+def main(argv=None) -> int:
+    """``python -m dhal_jax.io.plots RUN_DIR [--out PNG]``: a run's reward-group curves."""
+    import argparse
+    import sys
+
+    parser = argparse.ArgumentParser(prog="python -m dhal_jax.io.plots", description=main.__doc__)
+    parser.add_argument("run", help="run directory (holding metrics.jsonl)")
+    parser.add_argument("--out", default=None, help="PNG path (default RUN/training_curves.png)")
+    args = parser.parse_args(argv)
+    run = Path(args.run)
+    try:
+        path = plot_training_curves(Path(args.out or run / "training_curves.png"), run / "metrics.jsonl")
+    except (OSError, ValueError) as err:
+        print(f"error: {str(err).splitlines()[0]}", file=sys.stderr)
+        return 2
+    print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

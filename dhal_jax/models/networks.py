@@ -19,10 +19,6 @@ from dhal_jax.models.distributions import ClippedGaussian, ScaledBeta
 from dhal_jax.models.vae import Decoder, Encoder
 
 
-#: Hidden-layer activations of the beta-VAEs (``LearnerConfig.vae_activation``).
-VAE_ACTIVATIONS = {"elu": nn.elu, "linear": lambda x: x}
-
-
 class MLP(nn.Module):
     """ELU MLP with a linear output layer (its init scaled by ``out_scale``)."""
 
@@ -64,17 +60,16 @@ class DHALNetwork(nn.Module):
 
     def setup(self):
         cfg, spec = self.cfg, self.spec
-        vae_act = VAE_ACTIVATIONS[cfg.vae_activation]
         self.selector = ModeSelector(cfg.num_modes, tuple(cfg.selector_hidden))
         self.encoders = nn.vmap(
             Encoder, variable_axes={"params": 0}, split_rngs={"params": True},
             in_axes=None, out_axes=0, axis_size=cfg.num_modes,
         )(cfg.encoder_frame_features, tuple(cfg.encoder_channels), tuple(cfg.encoder_kernels),
-          tuple(cfg.encoder_strides), cfg.encoder_hidden, cfg.latent_dim, vae_act)
+          tuple(cfg.encoder_strides), cfg.encoder_hidden, cfg.latent_dim)
         self.decoders = nn.vmap(
             Decoder, variable_axes={"params": 0}, split_rngs={"params": True},
             in_axes=0, out_axes=0, axis_size=cfg.num_modes,
-        )(spec.dynamics, spec.contacts, tuple(cfg.decoder_hidden), vae_act)
+        )(spec.dynamics, spec.contacts, tuple(cfg.decoder_hidden))
         self.actor = Actor(tuple(cfg.actor_hidden), spec.action, cfg.policy, cfg.action_bound,
                            cfg.init_log_std)
         self.critics = nn.vmap(

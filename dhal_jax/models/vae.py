@@ -2,15 +2,14 @@
 
 Encoder (one mode): per-frame linear F -> 30, conv1d 30 -> 20 (kernel 6, stride 2),
 conv1d 20 -> 10 (kernel 4, stride 2), flatten (3 x 10 = 30 for H = 20) -> 64 -> (mu, logvar),
-latent 20; ELU after every hidden layer (``activation``; the identity makes a per-mode
-linear model, as in the textbook switching linear system).
+latent 20; ELU after every hidden layer.
 Decoder (one mode): latent -> 64 -> 128 -> 256 (ELU; the paper table lists the same widths as
 [256, 128, 64], we take the reference's widening order) -> next clean frame (linear) and,
 from the same trunk, contact logits (a sigmoid gives the contact probabilities; no contact
 head when there are no contact targets).
 """
 
-from typing import Callable, Sequence
+from typing import Sequence
 
 import jax
 import jax.numpy as jnp
@@ -35,16 +34,14 @@ class Encoder(nn.Module):
     strides: Sequence[int] = (2, 2)
     hidden: int = 64
     latent: int = 20
-    activation: Callable = nn.elu
 
     @nn.compact
     def __call__(self, history: jax.Array):
-        act = self.activation
-        x = act(nn.Dense(self.frame_features)(history))
+        x = nn.elu(nn.Dense(self.frame_features)(history))
         for c, k, s in zip(self.channels, self.kernels, self.strides):
-            x = act(nn.Conv(c, kernel_size=(k,), strides=(s,), padding="VALID")(x))
+            x = nn.elu(nn.Conv(c, kernel_size=(k,), strides=(s,), padding="VALID")(x))
         x = x.reshape(x.shape[:-2] + (-1,))
-        x = act(nn.Dense(self.hidden)(x))
+        x = nn.elu(nn.Dense(self.hidden)(x))
         return nn.Dense(self.latent, name="mu")(x), nn.Dense(self.latent, name="logvar")(x)
 
 
@@ -54,13 +51,12 @@ class Decoder(nn.Module):
     frame_out: int
     contacts_out: int
     hidden: Sequence[int] = (64, 128, 256)
-    activation: Callable = nn.elu
 
     @nn.compact
     def __call__(self, z: jax.Array):
         x = z
         for width in self.hidden:
-            x = self.activation(nn.Dense(width)(x))
+            x = nn.elu(nn.Dense(width)(x))
         frame = nn.Dense(self.frame_out, name="frame")(x)
         if self.contacts_out == 0:
             return frame, jnp.zeros(x.shape[:-1] + (0,), x.dtype)

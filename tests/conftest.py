@@ -1,0 +1,13 @@
+"""Test-session settings: CPU JAX and a persistent compile cache shared by all tests.
+
+Many tests compile the same jitted functions (env step, learner update) in separate
+processes or fixtures; XLA's on-disk cache turns the repeats into loads. Subprocesses
+started by tests inherit these variables.
+"""
+
+import os
+import tempfile
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.join(tempfile.gettempdir(), "dhal_jax_test_jit_cache"))
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
