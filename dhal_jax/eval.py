@@ -7,8 +7,9 @@ sensor noise on and a fixed command (default vx 1.0 m/s, yaw 0). Scenarios (``SC
 are env configs on top of the policy's training config, with domain randomisation off except
 where the scenario sets it:
 
-    ceramic      flat ground, nominal friction (1.0) and rolling force (range midpoint)
-    carpet       flat, friction 2.0 and the lowest rolling-friction force of training (10 N):
+    ceramic      flat ground, nominal friction (1.0), the training config's rolling force
+    carpet       flat, friction 2.0 and a 10 N rolling resistance on the deck (the paper's
+                 rolling force, lower bound, turned against the motion: rolling_sign -1):
                  a grippy floor on which the board rolls worse
     disturbance  ceramic with random trunk-velocity kicks (+-0.5 m/s) every 3 s
     slope, step, uneven   the scene files ``mjcf/scene_<name>.xml``
@@ -44,6 +45,7 @@ RIGHT_FEET = [robot.LEGS.index("FR"), robot.LEGS.index("RR")]
 _SCENARIO_OVERRIDES = {
     "ceramic": {},
     "carpet": dict(randomize=True, randomize_friction=True, friction_range=(2.0, 2.0),
+                   rolling_friction=True, rolling_sign=-1.0,
                    randomize_rolling_force=True, rolling_force_range=(10.0, 10.0),
                    randomize_mass=False, randomize_com=False, randomize_motor_strength=False,
                    randomize_delay=False),
@@ -241,19 +243,25 @@ def write_json(results: dict, out) -> None:
         path.write_text(text + "\n")
 
 
-def main(argv=None) -> int:
+def run_cli(argv, arg_parser, evaluate_fn) -> int:
+    """Parse ``argv``, evaluate every scenario with ``evaluate_fn`` (MJX or C MuJoCo), print
+    and write the JSON; bad input prints one line and returns 2."""
     try:
-        args = parser().parse_args(argv)
+        args = arg_parser.parse_args(argv)
         scenarios = scenario_list(args.scenario)
         command = parse_command(args.command)
         policy = load_skateboard_policy(args.checkpoint)
-        results = {s: evaluate(policy.params, policy.learner_config, policy.env_config, s,
-                               args.episodes, args.seed, args.seconds, args.cycle_period, command)
+        results = {s: evaluate_fn(policy.params, policy.learner_config, policy.env_config, s,
+                                  args.episodes, args.seed, args.seconds, args.cycle_period, command)
                    for s in scenarios}
     except cli_errors() as err:
         return print_error(err)
     write_json(results, args.out)
     return 0
+
+
+def main(argv=None) -> int:
+    return run_cli(argv, parser(), evaluate)
 
 
 if __name__ == "__main__":

@@ -32,8 +32,7 @@ from dhal_jax.envs.sim import SceneIndex, load_scene
 from dhal_jax.envs.skateboard import RESET_KEYS
 from dhal_jax.envs.termination import check_termination
 from dhal_jax.envs.types import SimFrame
-from dhal_jax.eval import (DEFAULT_COMMAND, cli_errors, load_skateboard_policy, parse_command,
-                           parser, print_error, scenario_config, scenario_list, summarize, write_json)
+from dhal_jax.eval import DEFAULT_COMMAND, parser, run_cli, scenario_config, summarize
 from dhal_jax.learner import act
 
 
@@ -211,18 +210,7 @@ def evaluate_c(params, learner_config, base_env_config, scenario: str, episodes:
 def main(argv=None) -> int:
     p = parser("python -m dhal_jax.sim2sim")
     p.description = "Run a policy in C MuJoCo (no MJX) and report the eval metrics."
-    try:
-        args = p.parse_args(argv)
-        scenarios = scenario_list(args.scenario)
-        command = parse_command(args.command)
-        policy = load_skateboard_policy(args.checkpoint)
-        results = {s: evaluate_c(policy.params, policy.learner_config, policy.env_config, s,
-                                 args.episodes, args.seed, args.seconds, args.cycle_period, command)
-                   for s in scenarios}
-    except cli_errors() as err:
-        return print_error(err)
-    write_json(results, args.out)
-    return 0
+    return run_cli(argv, p, evaluate_c)
 
 
 if __name__ == "__main__":

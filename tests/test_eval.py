@@ -95,6 +95,7 @@ def test_scenario_configs():
     carpet = ev.scenario_config(base, "carpet")
     assert carpet.randomize and carpet.friction_range == (2.0, 2.0)
     assert carpet.rolling_force_range == (10.0, 10.0) and not carpet.randomize_mass
+    assert carpet.rolling_friction and carpet.rolling_sign == -1.0
     assert ev.scenario_config(base, "disturbance").push_robots
     assert ev.scenario_config(base, "uneven").scene == "uneven"
     with pytest.raises(ev.ConfigError, match="unknown scenario 'ice'"):

@@ -62,6 +62,13 @@ def test_nominal_values_without_randomisation():
     assert np.all(_samples(EnvConfig(randomize=False)).rolling_force == 0.0)  # off by default
 
 
+def test_rolling_sign_turns_the_force_into_a_resistance():
+    dr = _samples(EnvConfig(rolling_friction=True, rolling_sign=-1.0))
+    _assert_uniform(-dr.rolling_force, 10.0, 25.0)
+    nominal = _samples(EnvConfig(randomize=False, rolling_friction=True, rolling_sign=-1.0))
+    np.testing.assert_array_equal(nominal.rolling_force, -17.5)
+
+
 def test_single_pieces_switch_off():
     dr = _samples(EnvConfig(randomize_mass=False, randomize_motor_strength=False, rolling_friction=False))
     np.testing.assert_array_equal(dr.added_mass, 0.0)

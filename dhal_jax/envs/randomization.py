@@ -12,7 +12,8 @@ Per env, sampled at reset by ``sample_dr`` (appendix "Randomization and Noise"):
     rolling_force U(rolling_force_range) = U(10, 25) N (nominal: the range midpoint)
 
 With ``cfg.randomize`` False every piece takes its nominal value; ``randomize_<piece>`` fields
-switch single pieces off. ``rolling_friction`` False makes ``rolling_force`` 0.
+switch single pieces off. ``rolling_friction`` False makes ``rolling_force`` 0;
+``rolling_sign`` -1 turns it into a resistance (negative ``rolling_force``).
 
 Rolling friction (appendix "Rolling Friction"): every physics step a force of magnitude
 ``F_rand`` is applied along the deck-local x axis, ``+F`` if the deck's local vx > 0.3 m/s,
@@ -42,7 +43,7 @@ class DRParams:
     kp_scale: jnp.ndarray        # (12,) multiplies Kp
     kd_scale: jnp.ndarray        # (12,) multiplies Kd
     delay_substeps: jnp.ndarray  # () int32 action delay in physics substeps
-    rolling_force: jnp.ndarray   # () N, magnitude of the rolling-friction force
+    rolling_force: jnp.ndarray   # () N, signed: > 0 along the deck's motion (paper), < 0 resistance
 
 
 def nominal_dr(cfg):
@@ -55,7 +56,7 @@ def nominal_dr(cfg):
         kp_scale=jnp.ones(robot.NUM_JOINTS, jnp.float32),
         kd_scale=jnp.ones(robot.NUM_JOINTS, jnp.float32),
         delay_substeps=jnp.int32(lo),
-        rolling_force=jnp.float32(sum(cfg.rolling_force_range) / 2 if cfg.rolling_friction else 0.0),
+        rolling_force=jnp.float32(cfg.rolling_sign * sum(cfg.rolling_force_range) / 2 if cfg.rolling_friction else 0.0),
     )
 
 
@@ -75,7 +76,7 @@ def sample_dr(key, cfg):
         kp_scale=uniform(keys[3], (robot.NUM_JOINTS,), cfg.motor_strength_range),
         kd_scale=uniform(keys[4], (robot.NUM_JOINTS,), cfg.motor_strength_range),
         delay_substeps=jax.random.randint(keys[5], (), lo, hi + 1, jnp.int32),
-        rolling_force=uniform(keys[6], (), cfg.rolling_force_range),
+        rolling_force=cfg.rolling_sign * uniform(keys[6], (), cfg.rolling_force_range),
     )
     on = {
         "friction": cfg.randomize_friction,

@@ -105,8 +105,7 @@ class SkateboardEnv:
         deck = self.idx.deck
         ctrl = jnp.where(i < dr.delay_substeps, prev_target, target)
         force = rolling_friction_force(d.xquat[deck], body_linvel(d, deck, self.idx.trunk),
-                                       self.config.rolling_sign * dr.rolling_force,
-                                       self.config.rolling_speed_threshold)
+                                       dr.rolling_force, self.config.rolling_speed_threshold)
         xfrc = d.xfrc_applied.at[deck, :3].set(force)
         return mjx.step(model, d.replace(ctrl=ctrl, xfrc_applied=xfrc))
 
