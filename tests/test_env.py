@@ -186,7 +186,7 @@ def test_noise_off_actor_frame_equals_clean_frame(pair, step_fn):
 
 
 def test_noisy_reset_and_domain_randomisation():
-    env = make("skateboard")
+    env = make("skateboard", rolling_friction=True)
     states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(1), 4))
     frame = np.asarray(states.obs["actor"][:, -1])
     clean = np.asarray(states.obs["critic"][:, CRITIC_SLICES["clean_frame"]])

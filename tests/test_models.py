@@ -166,3 +166,10 @@ def test_gaussian_policy():
     assert jnp.all(jnp.abs(action) <= H)
     assert jnp.any(jnp.abs(info["raw_action"]) > H)     # log-prob is of the unclipped sample
     np.testing.assert_array_equal(action, jnp.clip(info["raw_action"], -H, H))
+
+
+def test_mode_imbalance():
+    uniform = jnp.log(jnp.array([[0.9, 0.05, 0.05], [0.05, 0.9, 0.05], [0.05, 0.05, 0.9]]))
+    np.testing.assert_allclose(learner.mode_imbalance(uniform), 0.0, atol=1e-6)
+    collapsed = jnp.log(jnp.array([[0.9, 0.05, 0.05]] * 3))
+    assert learner.mode_imbalance(collapsed) > 0.3

@@ -134,7 +134,7 @@ def test_history_is_oldest_first():
 
 
 def test_critic_obs_holds_privileged_values():
-    cfg = EnvConfig()
+    cfg = EnvConfig(rolling_friction=True)
     deck_yaw = YAW + 0.3
     sim = glide_frame(deck_quat=quat(0.0, 0.0, deck_yaw), base_quat=quat(0.0, 0.0, YAW),
                       base_linvel=[1.0, 0.0, 0.0], deck_linvel=[0.0, 2.0, 0.0])

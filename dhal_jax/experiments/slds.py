@@ -11,6 +11,15 @@ contacts) are fitted on next-state prediction, unsupervised, with K = 1 and K = 
 ``python -m dhal_jax.experiments.slds`` prints JSON {"K1": {...}, "K3": {...}} with
 ``mode_accuracy`` (argmax mode vs the true mode of each transition, best label matching) and
 ``prediction_mse`` (next state, VAE mean latent) on held-out sequences.
+
+Status: the paper's result is NOT reproduced. With the defaults (800 steps) K = 3 reaches a
+mode accuracy of ~0.4 (chance 1/3) and a higher MSE than K = 1 (0.009 vs 0.006). Without
+``mode_balance_coef`` the straight-through automaton falls onto one mode within ~50 steps;
+with it all modes stay in use, but the per-mode VAEs are flexible enough to each model every
+mode, so nothing drives the partition towards the true modes (even given the TRUE modes, the
+three VAEs reach only 0.0046, 0.72x K = 1, at 800 steps). Also tried without success:
+loss-level gating, expected-loss gating, Gumbel-softmax, zero-initialised heads, linear
+per-mode VAEs, Markov switching, region guards, 8-D states.
 """
 
 import argparse
