@@ -23,7 +23,7 @@ import time
 
 import jax
 import jax.numpy as jnp
-from mujoco import mjx
+from dhal_jax.envs.mjx_quiet import mjx
 
 from dhal_jax.config_utils import ConfigError
 from dhal_jax.envs import make, robot

@@ -60,6 +60,7 @@ class LearnerConfig:
     encoder_strides: tuple = (2, 2)
     encoder_hidden: int = 64
     decoder_hidden: tuple = (64, 128, 256)
+    vae_linear: bool = False                # True: no ELU in the VAEs (hybrid-system check only)
     vae_beta: float = 1e-2                  # paper table; reference code 0.9
     contact_coef: float = 0.8
     mode_entropy_coef: float = 0.01         # H(p) is minimised

@@ -97,8 +97,8 @@ PRESETS = {
     "paper": dict(env_name="skateboard", num_envs=4096, num_steps=24, iterations=5000,
                   chunk=10, checkpoint_every=50, env={}, learner={}),
     # Runs the real MJX world end to end on a 2-core CPU in a few minutes.
-    "smoke": dict(env_name="skateboard", num_envs=8, num_steps=24, iterations=2, chunk=2,
-                  checkpoint_every=2, env={}, learner={"num_minibatches": 2, "num_epochs": 2}),
+    "smoke": dict(env_name="skateboard", num_envs=8, num_steps=24, iterations=6, chunk=2,
+                  checkpoint_every=4, env={}, learner={"num_minibatches": 2, "num_epochs": 2}),
     # The toy hybrid system with a small learner (fast tests).
     "toy": dict(env_name="toy_hybrid", num_envs=32, num_steps=16, iterations=40, chunk=2,
                 checkpoint_every=10, env={"episode_steps": 50},
@@ -334,6 +334,7 @@ class Trainer:
         self.env = make_env(cfg)
         self.placement = parallel.Placement(cfg.devices)
         self._chunks = {}
+        self.compiled = set()       # chunk lengths compiled ahead of time
         self._rollouts = None
 
     def init_state(self, seed: int) -> TrainState:
@@ -358,6 +359,7 @@ class Trainer:
         """Compile the ``length``-iteration chunk ahead of time; returns seconds."""
         start = time.perf_counter()
         self._chunks[length] = self._chunk_fn(ts, length).lower(ts).compile()
+        self.compiled.add(length)
         return time.perf_counter() - start
 
     def _rollout_fn(self, ts: TrainState):
@@ -476,6 +478,9 @@ def _train_loop(trainer: Trainer, ckpt: Checkpointer, logger: MetricsLogger, ts:
     last_saved = it if resumed else None
     while it < cfg.iterations:
         n = min(cfg.chunk, cfg.iterations - it)
+        if n not in trainer.compiled:   # keep compilation out of the measured rates
+            logger.message(f"compiling a {n}-iteration chunk ...")
+            logger.message(f"compiled in {trainer.compile_chunk(ts, n):.1f} s")
         t0 = time.perf_counter()
         new_ts, metrics = trainer.chunk(ts, n)
         metrics = jax.device_get(metrics)

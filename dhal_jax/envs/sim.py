@@ -15,7 +15,7 @@ import dataclasses
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
+from dhal_jax.envs.mjx_quiet import mjx
 
 from dhal_jax import MJCF_DIR
 from dhal_jax.envs import robot

@@ -28,7 +28,7 @@ T/4 (phase 1, the push half of the cycle).
 import jax
 import jax.numpy as jnp
 import mujoco
-from mujoco import mjx
+from dhal_jax.envs.mjx_quiet import mjx
 
 from dhal_jax.config_utils import replace_checked
 from dhal_jax.envs import robot

@@ -37,8 +37,8 @@ from dhal_jax import learner
 from dhal_jax.config_utils import ConfigError, check, parse_value, replace_checked
 from dhal_jax.envs.types import ObsSpec
 
-#: Per true mode: rotation angle (rad) and contraction of A_m = contraction x R(angle).
-MODES = ((0.5, 0.98), (-0.5, 0.98), (0.0, 0.8))
+#: Per true mode: rotation angle (rad), contraction of A_m = contraction x R(angle), offset b_m.
+MODES = ((0.6, 0.9, (0.5, 0.0)), (-0.6, 0.9, (-0.5, 0.0)), (0.0, 0.6, (0.0, 0.5)))
 NUM_MODES = len(MODES)
 STATE_DIM = 2
 
@@ -50,10 +50,12 @@ class SLDSConfig:
     length: int = 60             # transitions per sequence
     history: int = 12            # window fed to automaton and encoders
     switch_speed: float = 0.07   # mean growth of the switching variable s per step
-    noise: float = 0.02          # process noise std
+    noise: float = 0.1           # process noise std
     steps: int = 800             # optimiser steps
     batch_size: int = 128
     learning_rate: float = 2e-3
+    selector_lr_scale: float = 1.0
+    gumbel_tau: float = 0.0      # 0: straight-through categorical (the paper); else Gumbel-softmax tau
     vae_beta: float = 1e-3
     mode_entropy_coef: float = 0.01
     mode_balance_coef: float = 1.0   # without it the automaton falls onto one mode
@@ -71,8 +73,13 @@ class SLDSConfig:
 
 def mode_matrices() -> np.ndarray:
     """A_m (K, 2, 2) = contraction x rotation."""
-    return np.array([r * np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]) for a, r in MODES],
+    return np.array([r * np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]) for a, r, _ in MODES],
                     np.float32)
+
+
+def mode_offsets() -> np.ndarray:
+    """b_m (K, 2)."""
+    return np.array([b for _, _, b in MODES], np.float32)
 
 
 def simulate(rng: np.random.Generator, num: int, cfg: SLDSConfig):
@@ -81,7 +88,7 @@ def simulate(rng: np.random.Generator, num: int, cfg: SLDSConfig):
     The observed switching variable s in [0, K) drifts upwards (wrapping) and the mode is
     floor(s) (the automaton's guard); x' = A_m x + noise.
     """
-    mats, d = mode_matrices(), STATE_DIM
+    mats, offsets, d = mode_matrices(), mode_offsets(), STATE_DIM
     frames = np.zeros((num, cfg.length + 1, d + 1), np.float32)
     m = np.zeros((num, cfg.length), np.int64)
     frames[:, 0, :d] = rng.uniform(-2.0, 2.0, (num, d))
@@ -89,7 +96,7 @@ def simulate(rng: np.random.Generator, num: int, cfg: SLDSConfig):
     for t in range(cfg.length):
         x, s = frames[:, t, :d], frames[:, t, d]
         m[:, t] = np.minimum(s.astype(np.int64), NUM_MODES - 1)
-        frames[:, t + 1, :d] = np.einsum("nij,nj->ni", mats[m[:, t]], x) + cfg.noise * rng.standard_normal((num, d))
+        frames[:, t + 1, :d] = np.einsum("nij,nj->ni", mats[m[:, t]], x) + offsets[m[:, t]] + cfg.noise * rng.standard_normal((num, d))
         frames[:, t + 1, d] = np.mod(s + cfg.switch_speed * rng.uniform(0.5, 1.5, num), NUM_MODES)
     return frames, m
 
@@ -107,7 +114,16 @@ def learner_config(num_modes: int, cfg: SLDSConfig) -> learner.LearnerConfig:
     return learner.LearnerConfig(num_modes=num_modes, vae_beta=cfg.vae_beta,
                                  mode_entropy_coef=cfg.mode_entropy_coef,
                                  mode_balance_coef=cfg.mode_balance_coef,
+                                 gumbel_tau=cfg.gumbel_tau or None, vae_linear=True, encoder_channels=(), encoder_kernels=(), encoder_strides=(),
+                                 encoder_frame_features=8, encoder_hidden=16, latent_dim=4, decoder_hidden=(),
                                  actor_hidden=(8,), critic_hidden=(8,))
+
+
+def optimiser(network_params: dict, cfg: SLDSConfig) -> optax.GradientTransformation:
+    """Adam; the automaton's learning rate is ``selector_lr_scale`` x the VAEs'."""
+    labels = {name: "selector" if name == "selector" else "vae" for name in network_params}
+    return optax.multi_transform({"selector": optax.adam(cfg.learning_rate * cfg.selector_lr_scale),
+                                  "vae": optax.adam(cfg.learning_rate)}, labels)
 
 
 def fit(key, hist, target, lcfg: learner.LearnerConfig, cfg: SLDSConfig) -> learner.Params:
@@ -115,7 +131,7 @@ def fit(key, hist, target, lcfg: learner.LearnerConfig, cfg: SLDSConfig) -> lear
     spec = ObsSpec(history=cfg.history, frame=STATE_DIM + 1, critic=1, dynamics=STATE_DIM, contacts=0, action=1)
     init_key, train_key = jax.random.split(key)
     params = learner.init_learner(init_key, spec, lcfg).params
-    tx = optax.adam(cfg.learning_rate)
+    tx = optimiser(params.network, cfg)
     hist, target = jnp.asarray(hist), jnp.asarray(target)
 
     def step(carry, step_key):

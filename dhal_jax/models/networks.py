@@ -65,11 +65,11 @@ class DHALNetwork(nn.Module):
             Encoder, variable_axes={"params": 0}, split_rngs={"params": True},
             in_axes=None, out_axes=0, axis_size=cfg.num_modes,
         )(cfg.encoder_frame_features, tuple(cfg.encoder_channels), tuple(cfg.encoder_kernels),
-          tuple(cfg.encoder_strides), cfg.encoder_hidden, cfg.latent_dim)
+          tuple(cfg.encoder_strides), cfg.encoder_hidden, cfg.latent_dim, cfg.vae_linear)
         self.decoders = nn.vmap(
             Decoder, variable_axes={"params": 0}, split_rngs={"params": True},
             in_axes=0, out_axes=0, axis_size=cfg.num_modes,
-        )(spec.dynamics, spec.contacts, tuple(cfg.decoder_hidden))
+        )(spec.dynamics, spec.contacts, tuple(cfg.decoder_hidden), cfg.vae_linear)
         self.actor = Actor(tuple(cfg.actor_hidden), spec.action, cfg.policy, cfg.action_bound,
                            cfg.init_log_std)
         self.critics = nn.vmap(

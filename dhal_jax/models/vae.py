@@ -7,6 +7,7 @@ Decoder (one mode): latent -> 64 -> 128 -> 256 (ELU; the paper table lists the s
 [256, 128, 64], we take the reference's widening order) -> next clean frame (linear) and,
 from the same trunk, contact logits (a sigmoid gives the contact probabilities; no contact
 head when there are no contact targets).
+``linear=True`` drops every ELU (a VAE linear in the history; used by the hybrid-system check).
 """
 
 from typing import Sequence
@@ -25,6 +26,11 @@ def conv_output_length(history: int, kernels: Sequence[int], strides: Sequence[i
     return length
 
 
+def hidden_activation(linear: bool):
+    """ELU, or the identity for a linear VAE."""
+    return (lambda x: x) if linear else nn.elu
+
+
 class Encoder(nn.Module):
     """f_enc^i: history (..., H, F) -> mu, logvar (..., latent)."""
 
@@ -34,14 +40,16 @@ class Encoder(nn.Module):
     strides: Sequence[int] = (2, 2)
     hidden: int = 64
     latent: int = 20
+    linear: bool = False
 
     @nn.compact
     def __call__(self, history: jax.Array):
-        x = nn.elu(nn.Dense(self.frame_features)(history))
+        act = hidden_activation(self.linear)
+        x = act(nn.Dense(self.frame_features)(history))
         for c, k, s in zip(self.channels, self.kernels, self.strides):
-            x = nn.elu(nn.Conv(c, kernel_size=(k,), strides=(s,), padding="VALID")(x))
+            x = act(nn.Conv(c, kernel_size=(k,), strides=(s,), padding="VALID")(x))
         x = x.reshape(x.shape[:-2] + (-1,))
-        x = nn.elu(nn.Dense(self.hidden)(x))
+        x = act(nn.Dense(self.hidden)(x))
         return nn.Dense(self.latent, name="mu")(x), nn.Dense(self.latent, name="logvar")(x)
 
 
@@ -51,12 +59,13 @@ class Decoder(nn.Module):
     frame_out: int
     contacts_out: int
     hidden: Sequence[int] = (64, 128, 256)
+    linear: bool = False
 
     @nn.compact
     def __call__(self, z: jax.Array):
         x = z
         for width in self.hidden:
-            x = nn.elu(nn.Dense(width)(x))
+            x = hidden_activation(self.linear)(nn.Dense(width)(x))
         frame = nn.Dense(self.frame_out, name="frame")(x)
         if self.contacts_out == 0:
             return frame, jnp.zeros(x.shape[:-1] + (0,), x.dtype)
