@@ -108,7 +108,7 @@ def bench_train(args) -> dict:
 
     cfg = train.build_config(args.preset, train.parse_overrides(args.overrides),
                              devices=parallel.resolve_devices(args.devices))
-    trainer = train.get_trainer(cfg)
+    trainer = train.Trainer(cfg)        # fresh: its compile time is part of the result
     ts = trainer.init_state(cfg.seed)
     rollout_compile = trainer.compile_rollout(ts)
     jax.block_until_ready(trainer.rollout_only(ts))           # warm-up

@@ -357,6 +357,8 @@ class Trainer:
 
     def compile_chunk(self, ts: TrainState, length: int) -> float:
         """Compile the ``length``-iteration chunk ahead of time; returns seconds."""
+        if length in self.compiled:
+            return 0.0
         start = time.perf_counter()
         self._chunks[length] = self._chunk_fn(ts, length).lower(ts).compile()
         self.compiled.add(length)

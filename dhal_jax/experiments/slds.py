@@ -38,7 +38,7 @@ from dhal_jax.config_utils import ConfigError, check, parse_value, replace_check
 from dhal_jax.envs.types import ObsSpec
 
 #: Per true mode: rotation angle (rad), contraction of A_m = contraction x R(angle), offset b_m.
-MODES = ((0.6, 0.9, (0.5, 0.0)), (-0.6, 0.9, (-0.5, 0.0)), (0.0, 0.6, (0.0, 0.5)))
+MODES = ((0.8, 0.9, (1.0, 0.0)), (-0.8, 0.9, (-1.0, 0.0)), (0.0, 0.5, (0.0, 1.0)))
 NUM_MODES = len(MODES)
 STATE_DIM = 2
 
@@ -120,10 +120,12 @@ def learner_config(num_modes: int, cfg: SLDSConfig) -> learner.LearnerConfig:
 
 
 def optimiser(network_params: dict, cfg: SLDSConfig) -> optax.GradientTransformation:
-    """Adam; the automaton's learning rate is ``selector_lr_scale`` x the VAEs'."""
+    """Adam with a cosine-decayed learning rate; the automaton's is ``selector_lr_scale`` x the VAEs'."""
     labels = {name: "selector" if name == "selector" else "vae" for name in network_params}
-    return optax.multi_transform({"selector": optax.adam(cfg.learning_rate * cfg.selector_lr_scale),
-                                  "vae": optax.adam(cfg.learning_rate)}, labels)
+    def adam(scale):
+        return optax.adam(optax.cosine_decay_schedule(cfg.learning_rate * scale, cfg.steps))
+
+    return optax.multi_transform({"selector": adam(cfg.selector_lr_scale), "vae": adam(1.0)}, labels)
 
 
 def fit(key, hist, target, lcfg: learner.LearnerConfig, cfg: SLDSConfig) -> learner.Params:
