@@ -1,31 +1,36 @@
 """Hybrid-system check (paper appendix): the automaton + per-mode VAEs on a switching linear
-system with known modes.
-
-The paper's claims (K = 3 recovers the true modes, and predicts better than K = 1) are NOT
-reproduced yet (see the experiment's docstring); these tests pin the pipeline: simulation,
-windows, label matching, CLI, and that both models are fitted and K = 3 keeps all modes in use.
+system with known modes: K = 3 recovers the true modes and predicts better than K = 1.
 """
 
 import contextlib
+import dataclasses
 import io
 import json
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from dhal_jax import learner
 from dhal_jax.experiments import slds
 
 
-CFG = slds.SLDSConfig(num_train=128, num_test=32, steps=300)
+CFG = slds.SLDSConfig()
 
 
 @pytest.fixture(scope="module")
 def result():
-    """The CLI's JSON for CFG (``python -m dhal_jax.experiments.slds num_train=128 ...``)."""
+    """The CLI's JSON with the defaults (``python -m dhal_jax.experiments.slds``)."""
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
-        assert slds.main(["num_train=128", "num_test=32", "steps=300"]) == 0
+        assert slds.main([]) == 0
     return json.loads(out.getvalue())
+
+
+def test_three_modes_recover_the_true_modes_and_predict_better(result):
+    assert result["K3"]["mode_accuracy"] >= 0.9, result
+    assert result["K3"]["prediction_mse"] <= 0.7 * result["K1"]["prediction_mse"], result
 
 
 def test_models_are_fitted_and_use_their_modes(result):
@@ -46,11 +51,25 @@ def test_simulation_follows_its_modes():
     assert set(np.unique(modes)) <= set(range(slds.NUM_MODES))
     mats = slds.mode_matrices()
     d = slds.STATE_DIM
-    pred = np.einsum("ntij,ntj->nti", mats[modes], frames[:, :-1, :d])
+    pred = np.einsum("ntij,ntj->nti", mats[modes], frames[:, :-1, :d]) + slds.mode_offsets()[modes]
     np.testing.assert_allclose(frames[:, 1:, :d], pred, rtol=1e-5, atol=1e-6)
     hist, target, m = slds.windows(frames, modes, cfg.history)
     assert hist.shape[1:] == (cfg.history, frames.shape[-1]) and target.shape == (len(m), d)
     np.testing.assert_array_equal(hist[:, -1, :d], frames[:, cfg.history - 1:-1, :d].reshape(-1, d))
+
+
+def test_linear_vae_is_affine_in_the_history():
+    lcfg = slds.learner_config(1, CFG)
+    spec = slds.obs_spec(CFG)
+    params = learner.init_learner(jax.random.key(0), spec, lcfg).params
+    a, b = jax.random.normal(jax.random.key(1), (2, 4, CFG.history, slds.STATE_DIM + 1))
+    f = lambda h: learner.predict_dynamics(params, h, lcfg)[0]
+    np.testing.assert_allclose(f(a + b) - f(a), f(b) - f(jnp.zeros_like(b)), atol=1e-4)
+    # the paper's (ELU) VAE is not
+    elu = dataclasses.replace(lcfg, vae_linear=False)
+    params = learner.init_learner(jax.random.key(0), spec, elu).params
+    g = lambda h: learner.predict_dynamics(params, h, elu)[0]
+    assert np.abs(g(a + b) - g(a) - g(b) + g(jnp.zeros_like(b))).max() > 1e-3
 
 
 def test_best_matching_accuracy():

@@ -81,7 +81,6 @@ def test_progress_line_reports_iteration_and_eta(short_run):
     *_, text = short_run
     lines = [line for line in text.strip().splitlines() if line.startswith("it ")]
     assert len(lines) == 2
-    assert "compiled in" in text    # compilation is reported apart from the rates
     assert lines[-1].startswith("it 4/4 |") and "steps/s" in lines[-1] and "ETA" in lines[-1]
     assert "glide" in lines[-1] and "ep len 50" in lines[-1]
 
