@@ -3,6 +3,9 @@
 #   bash experiments/train_chunk.sh RUN_NAME SECONDS [key=value ...]
 # Resumes runs/RUN_NAME from carried/RUN_NAME.tgz when present, trains for at most SECONDS
 # (then stops; the last checkpoint survives), packs the run into $OUT/RUN_NAME.tgz.
+# With the workplace's device tool: keep `.whl/` and `carried/` out of git (.git/info/exclude),
+# copy the returned archive to carried/RUN_NAME.tgz, and name both in the call's carry list.
+# An archive over 16 MiB must be split (split -b 15m) to come back; join with cat.
 set -u
 name=$1; seconds=$2; shift 2
 . experiments/device_setup.sh || exit 1
