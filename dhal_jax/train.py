@@ -56,7 +56,8 @@ from dhal_jax.io.checkpoints import CheckpointError, Checkpointer
 from dhal_jax.io.metrics import GROUPS, MetricsLogger, RateMeter, progress_line
 
 #: Fields that may change when resuming a run (everything else must match the checkpoint).
-RESUMABLE = ("iterations", "chunk", "checkpoint_every", "keep_checkpoints", "tensorboard", "devices")
+RESUMABLE = ("iterations", "chunk", "checkpoint_every", "keep_checkpoints", "tensorboard", "devices",
+             "checkpoint_env_state")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,6 +70,10 @@ class TrainConfig:
     chunk: int = 5                  # iterations per jitted scan (host logs between chunks)
     checkpoint_every: int = 10      # iterations; also at the end
     keep_checkpoints: int = 3
+    # False: checkpoints hold zeros for the env batch (~37 kB per skateboard env otherwise),
+    # so a run packs small enough to move between machines; resuming then restarts every
+    # env from a fresh reset (learner, key and iteration exact; the env batch is not).
+    checkpoint_env_state: bool = True
     seed: int = 0
     devices: int = 1                # data-parallel devices (the CLI defaults to all local ones)
     tensorboard: bool = True
@@ -238,12 +243,18 @@ def _strong(x):
     return jnp.asarray(x, dtype=x.dtype)
 
 
+def reset_env_batch(cfg: TrainConfig, env, key):
+    """All ``cfg.num_envs`` envs reset from ``key`` (one key per global env index)."""
+    env_ids = jnp.arange(cfg.num_envs, dtype=jnp.int32)
+    return jax.jit(jax.vmap(env.reset))(env_keys(key, env_ids))
+
+
 def init_train_state(cfg: TrainConfig, env) -> TrainState:
     """Fresh learner and env batch from ``cfg.seed`` (on the default device)."""
     k_learner, k_reset, k_train = jax.random.split(jax.random.PRNGKey(cfg.seed), 3)
     ls = learner_lib.init_learner(k_learner, env.obs_spec, cfg.learner)
     env_ids = jnp.arange(cfg.num_envs, dtype=jnp.int32)
-    env_state = jax.jit(jax.vmap(env.reset))(env_keys(k_reset, env_ids))
+    env_state = reset_env_batch(cfg, env, k_reset)
     ts = TrainState(learner=ls, env_state=env_state, key=k_train, iteration=jnp.int32(0),
                     env_ids=env_ids, episode_return=jnp.zeros((cfg.num_envs, len(GROUPS)), jnp.float32),
                     episode_length=jnp.zeros((cfg.num_envs,), jnp.float32))
@@ -340,6 +351,15 @@ class Trainer:
     def init_state(self, seed: int) -> TrainState:
         cfg = dataclasses.replace(self.cfg, seed=seed)
         return self.placement.put(init_train_state(cfg, self.env))
+
+    def with_fresh_envs(self, ts: TrainState) -> TrainState:
+        """``ts`` with every env reset and the episode statistics cleared (resuming from a
+        checkpoint saved with ``checkpoint_env_state=False``)."""
+        key = jax.random.fold_in(ts.key, ts.iteration)
+        fresh = ts.replace(env_state=reset_env_batch(self.cfg, self.env, key),
+                           episode_return=jnp.zeros_like(ts.episode_return),
+                           episode_length=jnp.zeros_like(ts.episode_length))
+        return self.placement.put(jax.tree.map(_strong, fresh))
 
     def abstract_state(self) -> TrainState:
         shapes = jax.eval_shape(functools.partial(init_train_state, self.cfg, self.env))
@@ -459,6 +479,8 @@ def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=None) -> TrainSt
         if resume:
             ts, meta = ckpt.restore(trainer.abstract_state())
             check_matches(cfg, meta["config"])
+            if not meta.get("env_state_saved", True):
+                ts = trainer.with_fresh_envs(ts)
         else:
             ts = trainer.init_state(cfg.seed)
         (run_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2) + "\n")
@@ -511,7 +533,10 @@ def _train_loop(trainer: Trainer, ckpt: Checkpointer, logger: MetricsLogger, ts:
 
 def save_checkpoint(ckpt: Checkpointer, ts: TrainState, cfg: TrainConfig, iteration: int) -> None:
     spec = ts.learner.params.obs_spec
+    if not cfg.checkpoint_env_state:
+        ts = ts.replace(env_state=jax.tree.map(jnp.zeros_like, ts.env_state))
     meta = {"config": to_dict(cfg), "iteration": iteration,
+            "env_state_saved": cfg.checkpoint_env_state,
             "env_steps": iteration * cfg.steps_per_iteration,
             "obs_spec": {f.name: getattr(spec, f.name) for f in dataclasses.fields(spec)}}
     ckpt.save(iteration, ts, ts.learner.params.network, meta)

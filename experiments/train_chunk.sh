@@ -14,8 +14,15 @@ if [ -f "carried/$name.tgz" ]; then
   tar xzf "carried/$name.tgz" -C runs
   timeout --signal=INT "$seconds" python3 -m dhal_jax.train --resume "runs/$name" "$@"
 else
-  timeout --signal=INT "$seconds" python3 -m dhal_jax.train --preset paper --out "runs/$name" "$@"
+  # small, movable checkpoints: only the latest, without the env batch (docs/training.md)
+  timeout --signal=INT "$seconds" python3 -m dhal_jax.train --preset paper --out "runs/$name" \
+    keep_checkpoints=1 checkpoint_env_state=false "$@"
 fi
 echo "train exit: $?"
-tar czf "$OUT/$name.tgz" -C runs "$name"
+tar czf "/tmp/$name.tgz" -C runs "$name"
+if [ "$(stat -c %s "/tmp/$name.tgz")" -gt 15000000 ]; then   # the device returns files <= 16 MiB
+  split -b 15m -d "/tmp/$name.tgz" "$OUT/$name.tgz.part"    # join: cat NAME.tgz.part* > NAME.tgz
+else
+  cp "/tmp/$name.tgz" "$OUT/"
+fi
 ls -la "$OUT"

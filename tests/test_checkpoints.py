@@ -11,7 +11,7 @@ import pytest
 
 from dhal_jax import learner, train
 from dhal_jax.envs import make
-from dhal_jax.io.checkpoints import CheckpointError, check_layout, load_policy
+from dhal_jax.io.checkpoints import CheckpointError, Checkpointer, check_layout, load_policy
 
 
 def toy_config(**overrides) -> train.TrainConfig:
@@ -135,3 +135,25 @@ def test_nan_stops_naming_the_iteration_and_keeps_last_good_checkpoint(tmp_path,
     assert "last good checkpoint: iteration 2" in err[0]
     assert sorted(int(p.name) for p in (run_dir / "checkpoints").iterdir()) == [2]
     assert [r["iteration"] for r in records(run_dir)] == [0, 1, 2, 3]
+
+
+def test_checkpoint_without_env_state_resumes_from_fresh_envs(tmp_path):
+    """checkpoint_env_state=False: env leaves saved as zeros; resume resets the envs and keeps
+    learner, key and iteration."""
+    run_dir = tmp_path / "small"
+    first = train.run(toy_config(iterations=2, chunk=2, checkpoint_env_state="false"), run_dir,
+                      stream=io.StringIO())
+    ckpt = Checkpointer(run_dir / "checkpoints", create=False)
+    try:
+        assert ckpt.read_meta()["env_state_saved"] is False
+    finally:
+        ckpt.close()
+    cfg, _, _ = train.resolve_cli(["--resume", str(run_dir), "iterations=4"])
+    resumed = train.run(cfg, run_dir, resume=True, stream=io.StringIO())
+    assert int(resumed.iteration) == 4
+    assert [r["iteration"] for r in records(run_dir)] == [0, 1, 2, 3]
+    # the restored learner was the trained one: iteration 2's params differ from a fresh init
+    fresh = train.get_trainer(cfg).init_state(cfg.seed)
+    diff = jax.tree.leaves(jax.tree.map(lambda a, b: float(np.abs(np.asarray(a) - np.asarray(b)).max()),
+                                        first.learner.params.network, fresh.learner.params.network))
+    assert max(diff) > 0
