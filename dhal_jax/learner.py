@@ -30,6 +30,7 @@ import optax
 from flax import struct
 
 from dhal_jax.config_utils import check, replace_checked
+from dhal_jax.envs.rewards import GROUPS as REWARD_GROUPS
 from dhal_jax.envs.types import ObsSpec
 from dhal_jax.models.automaton import greedy_mode, mode_entropy, sample_mode, select_mode
 from dhal_jax.models.networks import DHALNetwork
@@ -37,7 +38,6 @@ from dhal_jax.models.vae import conv_output_length, gaussian_kl, reconstruction_
 from dhal_jax.ppo import losses
 from dhal_jax.ppo.gae import gae
 
-REWARD_GROUPS = ("glide", "push", "sim2real")
 POLICIES = ("beta", "gaussian")
 CRITICS = ("multi", "single", "single_transfer")
 ACTOR_INPUTS = ("dhal", "privileged")

@@ -10,8 +10,9 @@ axis_name="devices")`` averages gradients and advantage statistics with ``pmean`
 trainer ``pmean``s/``psum``s its metrics. Per-env random keys are ``fold_in``s of global env
 indices, so a run gives the same rollouts for any device count at the same total batch. The
 update then matches a one-device run to float rounding when the minibatch split does not
-matter (``num_minibatches=1``) apart from the dynamics loss's noise samples, which are drawn
-per device (tests/test_parallel.py); otherwise each device shuffles its own envs into
+matter (``num_minibatches=1``) apart from the dynamics loss's noise samples (every device
+draws them from the same key for its own shard, so they differ from a one-device draw;
+tests/test_parallel.py); otherwise each device shuffles its own envs into
 minibatches, which is statistically but not numerically the same. Checkpoints hold global
 arrays, so a run may resume on another device count.
 

@@ -37,7 +37,7 @@ NOMINAL_FRICTION = 1.0
 class DRParams:
     """Randomised physical parameters of one env."""
 
-    friction: jnp.ndarray        # () sliding friction coefficient of feet/wheels vs ground
+    friction: jnp.ndarray        # () sliding friction of every contact pair (feet, wheels, deck)
     added_mass: jnp.ndarray      # () kg added to the trunk
     com_offset: jnp.ndarray      # (3,) m, trunk centre-of-mass shift (trunk frame)
     kp_scale: jnp.ndarray        # (12,) multiplies Kp

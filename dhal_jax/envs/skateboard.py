@@ -193,11 +193,15 @@ class SkateboardEnv:
         phase = phase_step(info["phase"], command, cfg.control_dt, cfg)
         reward, terms = compute_rewards(sim, info["sim"], action, info["last_action"], contacts,
                                         phase, command, cfg, self.weights, cfg.control_dt)
+        # a blown-up step earns nothing (its frame is the reset keyframe's, not the robot's)
+        reward = {g: jnp.where(bad, 0.0, r) for g, r in reward.items()}
         failed = check_termination(sim, cfg) | bad
         timeout = step >= cfg.episode_steps
         done = failed | timeout
 
-        resample = step % self._cmd_steps == 0
+        # no resample on an ending step: terminal_critic (the timeout bootstrap) keeps the
+        # command the episode ran with; ended envs take the fresh reset's command anyway
+        resample = (step % self._cmd_steps == 0) & ~done
         command = jnp.where(resample, sample_command(k_cmd, cfg), command)
         actor, critic, dynamics = self._observe(sim, command, action, phase, contacts, info["dr"],
                                                 k_obs, state.obs["actor"])

@@ -30,9 +30,9 @@ import jax.numpy as jnp
 from flax import struct
 
 from dhal_jax.config_utils import check, replace_checked
+from dhal_jax.envs.rewards import GROUPS
 from dhal_jax.envs.types import ObsSpec, State
 
-GROUPS = ("glide", "push", "sim2real")
 #: Per-term weights of each reward group (the toy's analogue of the paper's Table II).
 REWARD_WEIGHTS = {
     "glide": {"on_board": 1.0, "speed": 0.5},

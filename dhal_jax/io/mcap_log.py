@@ -22,6 +22,7 @@ import numpy as np
 from mcap.writer import Writer
 
 from dhal_jax.envs import robot
+from dhal_jax.envs.rewards import GROUPS as REWARD_GROUPS
 
 #: Names of the 33 clean-frame entries (the actor frame without command and last action)
 #: followed by the 3 free-foot contacts: the automaton's dynamics target (paper Eq. 3).
@@ -32,7 +33,6 @@ DYNAMICS_NAMES = (
     + ("phase",)
     + tuple(f"contact_{leg}" for leg in robot.FREE_FEET)
 )
-REWARD_GROUPS = ("glide", "push", "sim2real")
 
 #: Required arrays (leading axis T) and their trailing shapes; ``K`` is the number of modes.
 ROLLOUT_FIELDS = {

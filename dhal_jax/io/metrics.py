@@ -11,7 +11,7 @@ import math
 import sys
 from pathlib import Path
 
-GROUPS = ("glide", "push", "sim2real")
+from dhal_jax.envs.rewards import GROUPS
 
 
 def _truncate_jsonl(path: Path, start_iteration: int) -> None:

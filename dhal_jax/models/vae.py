@@ -50,7 +50,8 @@ class Encoder(nn.Module):
             x = act(nn.Conv(c, kernel_size=(k,), strides=(s,), padding="VALID")(x))
         x = x.reshape(x.shape[:-2] + (-1,))
         x = act(nn.Dense(self.hidden)(x))
-        return nn.Dense(self.latent, name="mu")(x), nn.Dense(self.latent, name="logvar")(x)
+        logvar = jnp.clip(nn.Dense(self.latent, name="logvar")(x), -10.0, 10.0)  # exp() stays finite
+        return nn.Dense(self.latent, name="mu")(x), logvar
 
 
 class Decoder(nn.Module):
