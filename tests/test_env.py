@@ -119,6 +119,9 @@ def test_timeout_sets_done_and_truncation_and_resets(env, pair, step_fn):
     assert not np.allclose(out.obs["actor"][0], pair.obs["actor"][0])
     assert np.allclose(out.obs["dynamics"][0, CLEAN_SLICES["q"]],
                        out.info["terminal_critic"][0, CRITIC_SLICES["clean_frame"]][CLEAN_SLICES["q"]])
+    # the timeout bootstrap sees the command the episode ran with (no resample on the last step)
+    np.testing.assert_array_equal(np.asarray(out.info["terminal_critic"][0, CRITIC_SLICES["command"]]),
+                                  np.asarray(pair.obs["critic"][0, CRITIC_SLICES["command"]]))
 
 
 def test_nan_in_one_env_resets_only_that_env(pair, step_fn):
@@ -127,6 +130,8 @@ def test_nan_in_one_env_resets_only_that_env(pair, step_fn):
     np.testing.assert_array_equal(np.asarray(out.metrics["nan_reset"]), [1.0, 0.0])
     np.testing.assert_array_equal(np.asarray(out.done), [1.0, 0.0])
     np.testing.assert_array_equal(np.asarray(out.info["step"]), [0, 1])
+    for group, reward in out.reward.items():     # the blown-up step earns nothing
+        assert float(reward[0]) == 0.0, group
     for tree in (out.obs, out.reward, out.metrics, out.info["terminal_critic"]):
         assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(tree))
     assert np.isfinite(np.asarray(out.pipeline_state.qvel)).all()
