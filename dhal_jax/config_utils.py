@@ -57,6 +57,11 @@ def replace_checked(cfg: Any, **overrides: Any) -> Any:
     return dataclasses.replace(cfg, **overrides)
 
 
+def fields_dict(cfg: Any) -> dict:
+    """``{name: value}`` of a config dataclass's own fields (not recursive): its overrides."""
+    return {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
+
+
 def to_dict(cfg: Any) -> dict:
     """A JSON-friendly dict of a (possibly nested) config dataclass."""
     return json.loads(json.dumps(dataclasses.asdict(cfg), default=str))

@@ -23,7 +23,6 @@ the env auto-reset to (the world keeps only reward/done/metrics/dynamics of the 
 ``num_envs``).
 """
 
-import dataclasses
 import functools
 
 import jax
@@ -31,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dhal_jax import learner as learner_lib
+from dhal_jax.config_utils import fields_dict
 from dhal_jax.envs import make
 from dhal_jax.envs.math import quat_rotate_inverse
 from dhal_jax.models.automaton import select_mode
@@ -40,7 +40,7 @@ from dhal_jax.models.networks import DHALNetwork
 @functools.lru_cache(maxsize=8)
 def cached_env(name: str, config):
     """``envs.make(name, **fields of config)``, one object per (name, config): shared compiles."""
-    return make(name, **{f.name: getattr(config, f.name) for f in dataclasses.fields(config)})
+    return make(name, **fields_dict(config))
 
 
 def policy_extras(params, cfg, obs, mode) -> dict:

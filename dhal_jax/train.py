@@ -50,7 +50,7 @@ from flax import struct
 
 from dhal_jax import learner as learner_lib
 from dhal_jax import parallel
-from dhal_jax.config_utils import ConfigError, check, parse_value, replace_checked, to_dict
+from dhal_jax.config_utils import ConfigError, check, fields_dict, parse_value, replace_checked, to_dict
 from dhal_jax.envs.types import State
 from dhal_jax.io.checkpoints import CheckpointError, Checkpointer
 from dhal_jax.io.metrics import GROUPS, MetricsLogger, RateMeter, progress_line
@@ -130,11 +130,7 @@ def env_defaults(env_name: str):
 
 def make_env(cfg: TrainConfig):
     from dhal_jax.envs import make
-    return make(cfg.env_name, **_fields(cfg.env))
-
-
-def _fields(cfg) -> dict:
-    return {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
+    return make(cfg.env_name, **fields_dict(cfg.env))
 
 
 def _set_path(cfg, path: list, text: str, full_key: str):

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from dhal_jax import learner, train
+from dhal_jax.config_utils import fields_dict
 from dhal_jax.envs import make
 from dhal_jax.io.checkpoints import CheckpointError, Checkpointer, check_layout, load_policy
 
@@ -57,7 +58,7 @@ def test_load_policy_gives_the_trained_parameters(runs):
     assert_trees_equal(policy.params.network, straight.learner.params.network)
     same = load_policy(base / "straight" / "checkpoints" / "4")
     assert_trees_equal(same.params.network, policy.params.network)
-    env = make(policy.env_name, **train._fields(policy.env_config))
+    env = make(policy.env_name, **fields_dict(policy.env_config))
     state = env.reset(jax.random.PRNGKey(0))
     obs = {"actor": state.obs["actor"], "critic": state.obs["critic"]}
     act = jax.jit(learner.act, static_argnums=(3, 4))

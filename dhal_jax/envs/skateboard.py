@@ -39,7 +39,7 @@ from dhal_jax.envs.observations import (CLEAN_FRAME_SIZE, CRITIC_SIZE, FRAME_SIZ
                                         clean_frame, critic_obs, fill_history, push_history)
 from dhal_jax.envs.phase import phase_init, phase_step, phase_value
 from dhal_jax.envs.randomization import rolling_friction_force, sample_dr
-from dhal_jax.envs.rewards import GROUPS, RewardWeights, compute_rewards
+from dhal_jax.envs.rewards import GROUPS, TERM_WEIGHTS, RewardWeights, compute_rewards
 from dhal_jax.envs.sim import SceneIndex, body_linvel, load_scene, read_frame
 from dhal_jax.envs.termination import check_termination
 from dhal_jax.envs.types import ObsSpec, State
@@ -160,10 +160,8 @@ class SkateboardEnv:
         contacts = detect_contacts(sim, contacts_init(), cfg)
         last_action = jnp.zeros(robot.NUM_JOINTS, jnp.float32)
         actor, critic, dynamics = self._observe(sim, command, last_action, phase, contacts, dr, k_obs)
-        _, terms = compute_rewards(sim, sim, last_action, last_action, contacts, phase, command,
-                                   cfg, self.weights, cfg.control_dt)
         zero = jnp.float32(0.0)
-        terms = jax.tree.map(jnp.zeros_like, terms)
+        terms = {name: zero for name in TERM_WEIGHTS}     # no reward before the first step
         info = {"truncation": zero, "terminal_critic": critic, "rng": k_next,
                 "step": jnp.int32(0), "command": command, "last_action": last_action,
                 "target": target, "phase": phase, "contacts": contacts, "dr": dr, "sim": sim}
