@@ -258,7 +258,6 @@ def act(params: Params, obs: dict, key: jax.Array, cfg: LearnerConfig, determini
     logits = _apply(params, cfg, "mode_logits", history)
     onehot = greedy_mode(logits) if deterministic else sample_mode(logits, mode_key)
     onehot = jax.lax.stop_gradient(onehot)
-    mu, _ = _apply(params, cfg, "encode", history)
     dist = _apply(params, cfg, "policy", history, critic, onehot)
     raw = dist.deterministic() if deterministic else dist.sample(action_key)
     info = {
@@ -266,7 +265,7 @@ def act(params: Params, obs: dict, key: jax.Array, cfg: LearnerConfig, determini
         "values": values(params, critic, cfg),
         "mode": jnp.argmax(onehot, axis=-1).astype(jnp.int32),
         "mode_probs": jax.nn.softmax(logits, axis=-1),
-        "latent": select_mode(onehot, mu),
+        "latent": _apply(params, cfg, "latent", history, onehot),   # the actor's z (eq. 6)
         "raw_action": raw,
     }
     return dist.env_action(raw), info
