@@ -1,0 +1,59 @@
+#!/usr/bin/env bash
+# One long training run on a device GPU that outlives a single 10-minute command
+# (docs/training.md). The trainer runs in its own process session (setsid) on the warm
+# machine; each command waits a while, prints the latest progress and packs a snapshot of the
+# run (checkpoint + metrics) into $OUT, so whatever the machine does next, the run is safe.
+#   bash experiments/device_train.sh start  NAME TRAIN_SECONDS WAIT_SECONDS [key=value ...]
+#   bash experiments/device_train.sh watch  NAME WAIT_SECONDS
+#   bash experiments/device_train.sh finish NAME            # waits for the trainer to stop
+# `start` resumes runs/NAME from carried/NAME.tgz when present. TRAIN_SECONDS bounds the
+# trainer's wall clock (SIGINT, the last periodic checkpoint survives).
+set -u
+cmd=$1; name=$2; shift 2
+run="runs/$name"; log="runs/$name.log"
+
+pack() {  # the run dir as $OUT/NAME.tgz, split in 15 MB parts when larger (join with cat)
+  tar czf "/tmp/$name.tgz" -C runs "$name" "$name.log"
+  rm -f "$OUT/$name.tgz"*
+  if [ "$(stat -c %s "/tmp/$name.tgz")" -gt 15000000 ]; then
+    split -b 15m -d "/tmp/$name.tgz" "$OUT/$name.tgz.part"
+  else
+    cp "/tmp/$name.tgz" "$OUT/"
+  fi
+  ls -la "$OUT"
+}
+
+alive() { [ -f "runs/$name.pid" ] && kill -0 "$(cat "runs/$name.pid")" 2>/dev/null; }
+
+wait_for() {  # up to $1 seconds while the trainer lives, printing its progress each minute
+  local end=$((SECONDS + $1))
+  while alive && [ $SECONDS -lt $end ]; do
+    sleep 20
+    [ $((SECONDS % 60)) -lt 20 ] && tail -n 1 "$log"
+  done
+  tail -n 4 "$log"
+}
+
+case "$cmd" in
+  start)
+    train_seconds=$1; wait_seconds=$2; shift 2
+    . experiments/device_setup.sh || exit 1
+    mkdir -p runs
+    if [ -f "carried/$name.tgz" ]; then
+      tar xzf "carried/$name.tgz" -C runs
+      args=(--resume "$run" "$@")
+    else
+      args=(--preset paper --out "$run" keep_checkpoints=2 checkpoint_env_state=false "$@")
+    fi
+    setsid nohup timeout --signal=INT "$train_seconds" python3 -m dhal_jax.train "${args[@]}" \
+      >>"$log" 2>&1 </dev/null &
+    echo $! >"runs/$name.pid"
+    wait_for "$wait_seconds"; pack ;;
+  watch)
+    wait_for "$1"; pack ;;
+  finish)
+    while alive; do sleep 5; done
+    tail -n 6 "$log"; pack ;;
+  *)
+    echo "usage: device_train.sh start|watch|finish NAME ..." >&2; exit 2 ;;
+esac
