@@ -3,11 +3,13 @@
     python -m dhal_jax.eval --checkpoint RUN --scenario all --episodes 10 --seed 0 --out eval.json
 
 The policy runs deterministically (argmax mode, Beta mean) for one episode per env, with
-sensor noise on and a fixed command (default vx 1.0 m/s, yaw 0). Scenarios (``SCENARIOS``)
-are env configs on top of the policy's training config, with domain randomisation off except
-where the scenario sets it:
+sensor noise on and a fixed command (default vx 1.0 m/s, yaw 0). Without ``--checkpoint`` it
+evaluates the shipped policy (``dhal_jax/assets/policy/``). Scenarios (``SCENARIOS``) are env
+configs on top of the policy's training config, with its domain randomisation (masses, COM,
+friction, motor strength, delay) as trained and no random pushes except where the scenario
+sets them; ``--nominal`` turns the randomisation off (nominal robot and floor):
 
-    ceramic      flat ground, nominal friction (1.0), the training config's rolling force
+    ceramic      flat ground, the training config's friction range and rolling force
     carpet       flat, friction 2.0 and a 10 N rolling resistance on the deck (the paper's
                  rolling force, lower bound, turned against the motion: rolling_sign -1):
                  a grippy floor on which the board rolls worse
@@ -42,13 +44,13 @@ MIN_HOLD_STEPS = 5          # a board state counts once held this many control s
 FL = robot.LEGS.index("FL")
 RIGHT_FEET = [robot.LEGS.index("FR"), robot.LEGS.index("RR")]
 
+SHIPPED_POLICY = Path(__file__).resolve().parent / "assets" / "policy"
+
 _SCENARIO_OVERRIDES = {
     "ceramic": {},
     "carpet": dict(randomize=True, randomize_friction=True, friction_range=(2.0, 2.0),
                    rolling_friction=True, rolling_sign=-1.0,
-                   randomize_rolling_force=True, rolling_force_range=(10.0, 10.0),
-                   randomize_mass=False, randomize_com=False, randomize_motor_strength=False,
-                   randomize_delay=False),
+                   randomize_rolling_force=True, rolling_force_range=(10.0, 10.0)),
     "disturbance": dict(push_robots=True, push_interval_s=3.0, push_max_vel=0.5),
     "slope": dict(scene="slope"),
     "step": dict(scene="step"),
@@ -74,12 +76,20 @@ def scenario_config(base, scenario: str, seconds=None, cycle_period=None, comman
     seconds = base.episode_length_s if seconds is None else float(seconds)
     check(seconds > 0, f"--seconds must be > 0, got {seconds}")
     vx, yaw = (float(c) for c in command)
-    overrides = dict(randomize=False, push_robots=False, obs_noise=True,
+    overrides = dict(push_robots=False, obs_noise=True,
                      cmd_vx_range=(vx, vx), cmd_yaw_range=(yaw, yaw),
                      cmd_resample_s=seconds + 1.0, episode_length_s=seconds,
                      cycle_period_s=base.cycle_period_s if cycle_period is None else float(cycle_period))
     overrides.update(_SCENARIO_OVERRIDES[scenario])
+    if overrides.get("randomize") and not base.randomize:   # nominal base: only what the scenario sets
+        overrides.update(randomize_mass=False, randomize_com=False, randomize_motor_strength=False,
+                         randomize_delay=False)
     return replace_checked(base, **overrides)
+
+
+def nominal(env_config):
+    """``env_config`` without domain randomisation (``--nominal``)."""
+    return replace_checked(env_config, randomize=False)
 
 
 def _alive(done: np.ndarray) -> np.ndarray:
@@ -196,12 +206,15 @@ def base_parser(prog: str, description: str) -> argparse.ArgumentParser:
     p.add_argument("--cycle-period", type=float, default=None,
                    help="T of the phase signal in s (default: the training value)")
     p.add_argument("--command", default=",".join(str(c) for c in DEFAULT_COMMAND), help="vx,yaw")
+    p.add_argument("--nominal", action="store_true",
+                   help="no domain randomisation (default: the training config's)")
+    p.add_argument("--checkpoint", default=None,
+                   help="run dir or checkpoint dir (default: the shipped policy)")
     return p
 
 
 def parser(prog: str = "python -m dhal_jax.eval") -> argparse.ArgumentParser:
     p = base_parser(prog, "Evaluate a policy in the paper's scenarios (see the module docstring).")
-    p.add_argument("--checkpoint", required=True, help="run dir or checkpoint dir")
     p.add_argument("--scenario", default="all", help=f"one of {', '.join(SCENARIOS)} or all")
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seconds", type=float, default=None, help="episode length (default: training)")
@@ -209,14 +222,18 @@ def parser(prog: str = "python -m dhal_jax.eval") -> argparse.ArgumentParser:
     return p
 
 
-def load_skateboard_policy(path):
-    """``load_policy(path)``; ConfigError unless it is a skateboard policy."""
+def load_skateboard_policy(path=None, nominal_env: bool = False):
+    """``load_policy(path)`` (default: the shipped policy); ConfigError unless it is a
+    skateboard policy. ``nominal_env`` drops the env config's domain randomisation."""
     from dhal_jax.io.checkpoints import load_policy
 
+    if path is None:
+        check(SHIPPED_POLICY.exists(), "no shipped policy in dhal_jax/assets/policy; pass --checkpoint")
+        path = SHIPPED_POLICY
     policy = load_policy(path)
     check(policy.env_name == "skateboard",
           f"{path} holds a policy for env {policy.env_name!r}; the tools need a skateboard policy")
-    return policy
+    return policy._replace(env_config=nominal(policy.env_config)) if nominal_env else policy
 
 
 def cli_errors():
@@ -250,7 +267,7 @@ def run_cli(argv, arg_parser, evaluate_fn) -> int:
         args = arg_parser.parse_args(argv)
         scenarios = scenario_list(args.scenario)
         command = parse_command(args.command)
-        policy = load_skateboard_policy(args.checkpoint)
+        policy = load_skateboard_policy(args.checkpoint, args.nominal)
         results = {s: evaluate_fn(policy.params, policy.learner_config, policy.env_config, s,
                                   args.episodes, args.seed, args.seconds, args.cycle_period, command)
                    for s in scenarios}

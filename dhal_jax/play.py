@@ -18,7 +18,6 @@ from pathlib import Path
 
 import jax
 
-from dhal_jax.config_utils import ConfigError
 from dhal_jax.eval import (DEFAULT_COMMAND, SCENARIOS, base_parser, cli_errors,
                            load_skateboard_policy, parse_command, print_error, scenario_config,
                            summarize)
@@ -27,7 +26,6 @@ from dhal_jax.io.mcap_log import scene_boxes, write_rollout_mcap
 from dhal_jax.io.video import RenderError, select_gl_backend, write_rollout_video
 from dhal_jax.rollout import cached_env, episode, run_rollout
 
-SHIPPED_POLICY = Path(__file__).resolve().parent / "assets" / "policy"
 OUTPUTS = ("rollout.mcap", "rollout.mp4", "fig9_modes.png", "fig6_prediction.png", "fig10_tsne.png")
 
 
@@ -61,19 +59,9 @@ def play(params, learner_config, base_env_config, out_dir, seconds: float = 10.0
     return summary
 
 
-def resolve_checkpoint(path) -> Path:
-    """``--checkpoint`` or the shipped policy; ConfigError if neither exists."""
-    if path is not None:
-        return Path(path)
-    if not SHIPPED_POLICY.exists():
-        raise ConfigError("no shipped policy yet; pass --checkpoint")
-    return SHIPPED_POLICY
-
-
 def main(argv=None) -> int:
     p = base_parser("python -m dhal_jax.play",
                     "Play one episode; write rollout.mcap/mp4 and the paper's figures.")
-    p.add_argument("--checkpoint", default=None, help="run dir (default: the shipped policy)")
     p.add_argument("--scenario", default="ceramic", help=f"one of {', '.join(SCENARIOS)}")
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--out", default="play", help="output folder (default play/)")
@@ -81,7 +69,7 @@ def main(argv=None) -> int:
     try:
         args = p.parse_args(argv)
         command = parse_command(args.command)
-        policy = load_skateboard_policy(resolve_checkpoint(args.checkpoint))
+        policy = load_skateboard_policy(args.checkpoint, args.nominal)
         summary = play(policy.params, policy.learner_config, policy.env_config, args.out,
                        args.seconds, args.scenario, args.cycle_period, command, args.seed,
                        video=not args.no_video)

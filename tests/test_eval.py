@@ -89,12 +89,15 @@ def test_short_flicker_is_not_a_cycle():
 def test_scenario_configs():
     base = EnvConfig()
     ceramic = ev.scenario_config(base, "ceramic", 3.0, 2.5, (0.8, 0.1))
-    assert not ceramic.randomize and not ceramic.push_robots and ceramic.obs_noise
+    assert ceramic.randomize == base.randomize and not ceramic.push_robots and ceramic.obs_noise
+    assert not ev.scenario_config(ev.nominal(base), "ceramic").randomize
     assert ceramic.cmd_vx_range == (0.8, 0.8) and ceramic.cmd_yaw_range == (0.1, 0.1)
     assert ceramic.cycle_period_s == 2.5 and ceramic.episode_steps == 150
     carpet = ev.scenario_config(base, "carpet")
     assert carpet.randomize and carpet.friction_range == (2.0, 2.0)
-    assert carpet.rolling_force_range == (10.0, 10.0) and not carpet.randomize_mass
+    assert carpet.rolling_force_range == (10.0, 10.0) and carpet.randomize_mass == base.randomize_mass
+    nominal_carpet = ev.scenario_config(ev.nominal(base), "carpet")   # only friction and rolling
+    assert nominal_carpet.randomize and not nominal_carpet.randomize_mass
     assert carpet.rolling_friction and carpet.rolling_sign == -1.0
     assert ev.scenario_config(base, "disturbance").push_robots
     assert ev.scenario_config(base, "uneven").scene == "uneven"
@@ -134,7 +137,7 @@ def test_cli_writes_json(policy, tmp_path, capsys):
 @pytest.mark.parametrize("argv, message", [
     (["--checkpoint", "x", "--scenario", "ice"], "unknown scenario 'ice'"),
     (["--checkpoint", "/nonexistent/run"], "no such run or checkpoint"),
-    (["--scenario", "ceramic"], "--checkpoint"),
+    (["--checkpoint", "x", "--command", "fast"], "--command"),
 ])
 def test_cli_bad_input_is_one_line(argv, message, capsys):
     assert ev.main(argv) == 2

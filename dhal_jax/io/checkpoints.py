@@ -26,6 +26,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import orbax.checkpoint as ocp
+from etils import epath
 
 from dhal_jax.envs.types import ObsSpec
 from dhal_jax.learner import Params
@@ -136,14 +137,23 @@ class Checkpointer:
                for i, x in enumerate(leaves)]
         return jax.tree.unflatten(treedef, out), meta
 
+    def _local_target(self, step: int, item: str):
+        """Shapes and dtypes of a saved item, placed on this process's first device: a
+        checkpoint written on a GPU then restores on a CPU-only machine (and vice versa)."""
+        saved = ocp.StandardCheckpointHandler().metadata(epath.Path(self.directory / str(step) / item))
+        tree = getattr(saved, "tree", saved)
+        device = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+        return jax.tree.map(lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype, sharding=device), tree)
+
     def restore_policy(self, step=None):
         """``(params, meta)`` of ``step`` (default latest): the learner parameters only."""
         step = self._step_or_latest(step)
         meta = self.read_meta(step)
         with _quiet_orbax():
             try:
+                target = self._local_target(step, "policy")
                 params = self._manager.restore(step, args=ocp.args.Composite(
-                    policy=ocp.args.StandardRestore())).policy
+                    policy=ocp.args.StandardRestore(target))).policy
             except Exception as e:
                 raise CheckpointError(f"cannot read checkpoint {self.directory / str(step)}: "
                                       f"{_first_line(e)}") from None
