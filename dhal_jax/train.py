@@ -52,7 +52,7 @@ from dhal_jax import learner as learner_lib
 from dhal_jax import parallel
 from dhal_jax.config_utils import ConfigError, check, fields_dict, parse_value, replace_checked, to_dict
 from dhal_jax.envs.types import State
-from dhal_jax.io.checkpoints import CheckpointError, Checkpointer
+from dhal_jax.io.checkpoints import CheckpointError, Checkpointer, load_policy
 from dhal_jax.io.metrics import GROUPS, MetricsLogger, RateMeter, progress_line
 
 #: Fields that may change when resuming a run (everything else must match the checkpoint).
@@ -74,6 +74,10 @@ class TrainConfig:
     # so a run packs small enough to move between machines; resuming then restarts every
     # env from a fresh reset (learner, key and iteration exact; the env batch is not).
     checkpoint_env_state: bool = True
+    # Warm start: a run or checkpoint dir whose policy parameters (networks of the same
+    # architecture, for the same observations) replace the fresh ones; optimiser states,
+    # learning rate and iteration start fresh. "" = random initialisation.
+    init_from: str = ""
     seed: int = 0
     devices: int = 1                # data-parallel devices (the CLI defaults to all local ones)
     tensorboard: bool = True
@@ -257,6 +261,23 @@ def init_train_state(cfg: TrainConfig, env) -> TrainState:
     return jax.tree.map(_strong, ts)
 
 
+def warm_start_params(path, fresh: learner_lib.Params) -> learner_lib.Params:
+    """The policy parameters saved under ``path``, checked against the ``fresh`` ones (same
+    observation sizes, same network layout); CheckpointError naming the first difference."""
+    saved = load_policy(path).params
+    if saved.obs_spec != fresh.obs_spec:
+        raise CheckpointError(f"init_from={path}: its policy was built for {saved.obs_spec}, "
+                              f"this env has {fresh.obs_spec}")
+    want = {jax.tree_util.keystr(k): v.shape for k, v in jax.tree_util.tree_leaves_with_path(fresh.network)}
+    have = {jax.tree_util.keystr(k): v.shape for k, v in jax.tree_util.tree_leaves_with_path(saved.network)}
+    if want != have:
+        name = next(k for k in sorted(set(want) | set(have)) if want.get(k) != have.get(k))
+        raise CheckpointError(f"init_from={path}: network parameter {name} is {have.get(name)} there, "
+                              f"{want.get(name)} in this config")
+    network = jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), saved.network)
+    return fresh.replace(network=network)
+
+
 def _stack_groups(d: dict):
     return jnp.stack([d[g] for g in GROUPS], axis=-1)
 
@@ -346,7 +367,11 @@ class Trainer:
 
     def init_state(self, seed: int) -> TrainState:
         cfg = dataclasses.replace(self.cfg, seed=seed)
-        return self.placement.put(init_train_state(cfg, self.env))
+        ts = init_train_state(cfg, self.env)
+        if cfg.init_from:
+            params = warm_start_params(cfg.init_from, ts.learner.params)
+            ts = ts.replace(learner=ts.learner.replace(params=params))
+        return self.placement.put(ts)
 
     def with_fresh_envs(self, ts: TrainState) -> TrainState:
         """``ts`` with every env reset and the episode statistics cleared (resuming from a
@@ -469,6 +494,7 @@ def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=None) -> TrainSt
     run_dir = Path(run_dir)
     trainer = get_trainer(cfg)
     if not resume:
+        ts = trainer.init_state(cfg.seed)     # a bad init_from fails before the run dir exists
         run_dir.mkdir(parents=True, exist_ok=False)
     ckpt = Checkpointer(run_dir / "checkpoints", keep=cfg.keep_checkpoints, create=not resume)
     try:
@@ -477,8 +503,6 @@ def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=None) -> TrainSt
             check_matches(cfg, meta["config"])
             if not meta.get("env_state_saved", True):
                 ts = trainer.with_fresh_envs(ts)
-        else:
-            ts = trainer.init_state(cfg.seed)
         (run_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2) + "\n")
         logger = MetricsLogger(run_dir, start_iteration=int(ts.iteration),
                                tensorboard=cfg.tensorboard, stream=stream)
@@ -539,10 +563,11 @@ def save_checkpoint(ckpt: Checkpointer, ts: TrainState, cfg: TrainConfig, iterat
 
 
 def check_matches(cfg: TrainConfig, saved: dict) -> None:
-    """Raise ``CheckpointError`` unless ``cfg`` equals the checkpoint's config (but RESUMABLE)."""
-    want, have = core_dict(cfg), dict(saved)
-    for k in RESUMABLE:
-        have.pop(k, None)
+    """Raise ``CheckpointError`` unless ``cfg`` equals the checkpoint's config (but RESUMABLE).
+
+    Fields added to the configs after the checkpoint was written take their defaults, so a
+    run resumes under a newer version as long as the new options keep their default values."""
+    want, have = core_dict(cfg), core_dict(config_from_dict(saved))
     if want != have:
         diff = _first_difference(have, want)
         raise CheckpointError(f"config does not match the checkpoint: {diff}")

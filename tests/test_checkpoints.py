@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from dhal_jax import learner, train
-from dhal_jax.config_utils import fields_dict
+from dhal_jax.config_utils import fields_dict, to_dict
 from dhal_jax.envs import make
 from dhal_jax.io.checkpoints import CheckpointError, Checkpointer, check_layout, load_policy
 
@@ -158,3 +158,31 @@ def test_checkpoint_without_env_state_resumes_from_fresh_envs(tmp_path):
     diff = jax.tree.leaves(jax.tree.map(lambda a, b: float(np.abs(np.asarray(a) - np.asarray(b)).max()),
                                         first.learner.params.network, fresh.learner.params.network))
     assert max(diff) > 0
+
+
+def test_config_from_an_older_version_matches():
+    """A checkpoint written before an option existed resumes while that option keeps its default."""
+    cfg = train.build_config("paper")
+    saved = to_dict(cfg)
+    del saved["env"]["rewards"]                       # an older version had no such field
+    train.check_matches(cfg, saved)
+    changed = train.apply_overrides(cfg, {"env.rewards.push_feet_ground": "0.3"})
+    with pytest.raises(CheckpointError, match="env.rewards.push_feet_ground"):
+        train.check_matches(changed, saved)
+
+
+def test_init_from_warm_starts_the_policy(runs, tmp_path, capsys):
+    """init_from copies a trained policy into a fresh run (iteration 0, fresh optimiser)."""
+    base, straight, _ = runs
+    warm = train.run(toy_config(iterations=0, init_from=base / "straight"), tmp_path / "warm",
+                     stream=io.StringIO())
+    assert int(warm.iteration) == 0 and int(warm.learner.step) == 0
+    assert_trees_equal(warm.learner.params.network, straight.learner.params.network)
+    assert_trees_equal(load_policy(tmp_path / "warm").params.network, straight.learner.params.network)
+    # another architecture, or a missing run: one line, exit 2
+    msg = _main_error(capsys, ["--preset", "toy", "--out", str(tmp_path / "bad"), "learner.latent_dim=5",
+                               f"init_from={base / 'straight'}"])
+    assert "init_from=" in msg and "network parameter" in msg
+    msg = _main_error(capsys, ["--preset", "toy", "--out", str(tmp_path / "bad2"), "init_from=/no/such/run"])
+    assert "no such run or checkpoint" in msg
+    assert not (tmp_path / "bad").exists() and not (tmp_path / "bad2").exists()

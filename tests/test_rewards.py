@@ -52,6 +52,7 @@ def test_term_names_and_weights_match_the_appendix():
         "glide/feet_on_board": 0.3, "glide/contact_num": 0.3, "glide/feet_distance": 1.8,
         "glide/joint_pos": 1.2, "glide/hip_pos": 1.2,
         "push/lin_vel": 1.6, "push/ang_vel": 0.8, "push/hip_pos": 0.6, "push/orientation": -2.0,
+        "push/feet_ground": 0.0,   # our experiment switch, off by default (not in the table)
         "sim2real/wheel_contact": 0.8, "sim2real/board_height": 1.0, "sim2real/joint_acc": -2.5e-7,
         "sim2real/collisions": -1.0, "sim2real/action_rate": -0.22, "sim2real/delta_torques": -1.0e-7,
         "sim2real/torques": -1.0e-5, "sim2real/lin_vel_z": -0.1, "sim2real/ang_vel_xy": -0.01,
@@ -201,3 +202,20 @@ def test_phase_must_be_the_phase_state():
     with pytest.raises(TypeError, match="PhaseState"):
         compute_rewards(sim, sim, ZERO_ACTION, ZERO_ACTION, _contacts(sim), jnp.float32(0.5), COMMAND,
                         EnvConfig(), W, DT)
+
+
+@pytest.mark.parametrize("on_board,ground,expected", [
+    ((0, 1, 0, 1), (1, 0, 1, 0), 2.0),    # push stance: FR, RR on the ground
+    ((0, 1, 1, 1), (1, 0, 0, 0), 1.0),    # FR alone pushing
+    ((1, 1, 1, 1), (1, 0, 1, 0), 0.0),    # on the deck (a ground flag there does not count)
+    ((0, 0, 0, 0), (0, 1, 0, 1), 0.0),    # only left feet on the ground
+])
+def test_push_feet_ground(on_board, ground, expected):
+    """The optional push-phase contact term counts FR, RR on the ground off the deck."""
+    weights = dataclasses.replace(W, push_feet_ground=0.5)
+    cfg = EnvConfig()
+    _, t = compute_rewards(glide_frame(), glide_frame(), ZERO_ACTION, ZERO_ACTION,
+                           _flags(on_board, ground), PHASE, COMMAND, cfg, weights, DT)
+    assert float(t["push/feet_ground"]) == pytest.approx(0.5 * expected * PUSH * DT)
+    _, t0 = rewards(glide_frame(), contacts=_flags(on_board, ground))
+    assert t0["push/feet_ground"] == 0.0                 # weight 0 by default (paper table)

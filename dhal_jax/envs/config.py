@@ -13,6 +13,35 @@ SCENES = ("flat", "slope", "step", "uneven")
 
 
 @dataclasses.dataclass(frozen=True)
+class RewardWeights:
+    """Reward weights (appendix table "Reward weights", multi-critic column)."""
+
+    # glide critic
+    feet_on_board: float = 0.3
+    contact_num: float = 0.3
+    feet_distance: float = 1.8
+    joint_pos: float = 1.2
+    glide_hip_pos: float = 1.2
+    # push critic
+    lin_vel: float = 1.6
+    ang_vel: float = 0.8
+    push_hip_pos: float = 0.6
+    orientation: float = -2.0
+    push_feet_ground: float = 0.0   # not in the paper's table (module docstring)
+    # sim2real critic
+    wheel_contact: float = 0.8
+    board_height: float = 1.0
+    joint_acc: float = -2.5e-7
+    collisions: float = -1.0
+    action_rate: float = -0.22
+    delta_torques: float = -1.0e-7
+    torques: float = -1.0e-5
+    lin_vel_z: float = -0.1
+    ang_vel_xy: float = -0.01
+    base_orientation: float = -25.0
+
+
+@dataclasses.dataclass(frozen=True)
 class EnvConfig:
     # --- scene and timing ---
     scene: str = "flat"                 # mjcf/scene_<scene>.xml
@@ -40,6 +69,7 @@ class EnvConfig:
     noise_q: float = 0.05
     noise_qd: float = 0.1
     # --- rewards ---
+    rewards: RewardWeights = RewardWeights()   # weights of every term (env.rewards.NAME=...)
     clip_group_rewards: bool = True     # reference clips each group's total at >= 0
     contact_force_threshold: float = 2.0   # N, a foot/wheel is in contact above this
     on_board_distance: float = 0.06     # m, foot within this of its deck marker

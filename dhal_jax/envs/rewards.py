@@ -16,13 +16,18 @@ Choices where the paper leaves room (all documented in the term functions):
 - lin_vel tracks the command's vx against the base vx in the body frame (paper: x only).
 - joint_acc divides by the control dt; lin_vel_z and ang_vel_xy use body-frame velocities.
 - action_rate is the (unsquared) norm, as the paper writes it.
-"""
 
-import dataclasses
+One term beyond the appendix table, off by default (weight 0): ``push/feet_ground`` counts
+the pushing feet (FR, RR) that touch the ground off the deck during the push phase, the
+push-phase mirror of contact_num (the paper describes the pushing critic as "focused on
+sparse contact-related rewards during the pushing phase", but its weight table lists none).
+It is an experiment switch (``env.rewards.push_feet_ground``) for docs/training.md.
+"""
 
 import jax.numpy as jnp
 
 from dhal_jax.envs import robot
+from dhal_jax.envs.config import RewardWeights  # noqa: F401  (re-exported: the weights live in EnvConfig)
 from dhal_jax.envs.math import projected_gravity, quat_rotate_inverse
 from dhal_jax.envs.phase import PhaseState
 
@@ -38,34 +43,6 @@ ANG_VEL_XY_CLIP = 1.0
 PUSH_FEET_IDX = (robot.LEGS.index("FR"), robot.LEGS.index("RR"))
 
 
-@dataclasses.dataclass(frozen=True)
-class RewardWeights:
-    """Reward weights (appendix table "Reward weights", multi-critic column)."""
-
-    # glide critic
-    feet_on_board: float = 0.3
-    contact_num: float = 0.3
-    feet_distance: float = 1.8
-    joint_pos: float = 1.2
-    glide_hip_pos: float = 1.2
-    # push critic
-    lin_vel: float = 1.6
-    ang_vel: float = 0.8
-    push_hip_pos: float = 0.6
-    orientation: float = -2.0
-    # sim2real critic
-    wheel_contact: float = 0.8
-    board_height: float = 1.0
-    joint_acc: float = -2.5e-7
-    collisions: float = -1.0
-    action_rate: float = -0.22
-    delta_torques: float = -1.0e-7
-    torques: float = -1.0e-5
-    lin_vel_z: float = -0.1
-    ang_vel_xy: float = -0.01
-    base_orientation: float = -25.0
-
-
 #: term key -> RewardWeights field
 TERM_WEIGHTS = {
     "glide/feet_on_board": "feet_on_board",
@@ -77,6 +54,7 @@ TERM_WEIGHTS = {
     "push/ang_vel": "ang_vel",
     "push/hip_pos": "push_hip_pos",
     "push/orientation": "orientation",
+    "push/feet_ground": "push_feet_ground",
     "sim2real/wheel_contact": "wheel_contact",
     "sim2real/board_height": "board_height",
     "sim2real/joint_acc": "joint_acc",
@@ -117,11 +95,18 @@ def glide_expressions(sim, contacts):
     }
 
 
-def push_expressions(sim, command):
-    """Unweighted push-critic expressions (Table II)."""
+def pushing_feet_on_ground(contacts):
+    """Number of pushing feet (FR, RR) on the ground and off the deck."""
+    idx = jnp.asarray(PUSH_FEET_IDX)
+    return jnp.sum(contacts.ground[idx] * (1.0 - contacts.on_board[idx]))
+
+
+def push_expressions(sim, command, contacts):
+    """Unweighted push-critic expressions (Table II, plus ``feet_ground``)."""
     v_body = quat_rotate_inverse(sim.base_quat, sim.base_linvel)
     gravity = projected_gravity(sim.base_quat)
     return {
+        "push/feet_ground": pushing_feet_on_ground(contacts),
         "push/lin_vel": jnp.exp(-((command[0] - v_body[0]) ** 2) / LIN_VEL_SIGMA),
         "push/ang_vel": jnp.exp(-((command[2] - sim.base_angvel[2]) ** 2) / YAW_SIGMA),
         "push/hip_pos": jnp.exp(-_hip_error(sim.q, jnp.asarray(robot.DEFAULT_POSE))),
@@ -159,7 +144,7 @@ def compute_rewards(sim, prev_sim, action, last_action, contacts, phase, command
         raise TypeError(f"compute_rewards: phase must be a PhaseState (its indicators), got {type(phase).__name__}")
     expressions = {
         **glide_expressions(sim, contacts),
-        **push_expressions(sim, command),
+        **push_expressions(sim, command, contacts),
         **sim2real_expressions(sim, prev_sim, action, last_action, contacts, cfg, dt),
     }
     indicator = {"glide": phase.glide, "push": phase.push, "sim2real": 1.0}

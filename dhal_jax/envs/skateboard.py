@@ -39,7 +39,7 @@ from dhal_jax.envs.observations import (CLEAN_FRAME_SIZE, CRITIC_SIZE, FRAME_SIZ
                                         clean_frame, critic_obs, fill_history, push_history)
 from dhal_jax.envs.phase import phase_init, phase_step, phase_value
 from dhal_jax.envs.randomization import rolling_friction_force, sample_dr
-from dhal_jax.envs.rewards import GROUPS, TERM_WEIGHTS, RewardWeights, compute_rewards
+from dhal_jax.envs.rewards import GROUPS, TERM_WEIGHTS, compute_rewards
 from dhal_jax.envs.sim import SceneIndex, body_linvel, load_scene, read_frame
 from dhal_jax.envs.termination import check_termination
 from dhal_jax.envs.types import ObsSpec, State
@@ -72,9 +72,9 @@ def _finite(tree):
 class SkateboardEnv:
     """Go1 on a skateboard in MJX (see module docstring). ``config``: EnvConfig."""
 
-    def __init__(self, config: EnvConfig = EnvConfig(), weights: RewardWeights = RewardWeights()):
+    def __init__(self, config: EnvConfig = EnvConfig()):
         self.config = config
-        self.weights = weights
+        self.weights = config.rewards
         self.mj_model = load_scene(config)
         self.model = mjx.put_model(self.mj_model)
         self.idx = SceneIndex.build(self.mj_model)
