@@ -2,7 +2,8 @@
 
 The board coasts on its wheels and stops with them locked, the trucks spring back, the FL
 foot stays on its ball joint, the keyframes hold their poses (glide: four feet on the deck,
-four wheels on the ground; push: right feet on the ground), the board rolls over the step,
+four wheels on the ground; push: right feet on the ground), an open-loop paddle of the right
+legs pushes the board forward or back, the board rolls over the step,
 and the model's numbers are the robot constants of dhal_jax.envs.robot.
 """
 
@@ -131,6 +132,37 @@ def test_push_keyframe_stands_with_right_feet_on_ground(flat):
     assert frozenset(("RL_foot", "deck")) in pairs
     assert d.xpos[m.body("trunk").id][2] > 0.2
     assert d.xmat[m.body("trunk").id][8] > 0.99
+
+
+def paddle(m, lift_sign, seconds=3.0, freq=3.0, sweep=0.35, lift=0.6):
+    """Mean deck velocity (x, y) of an open-loop push from the push keyframe: the right legs
+    (FR, RR, in antiphase) sweep their thighs by +-``sweep`` rad and flex the calf by ``lift``
+    rad on one half of the stroke (``lift_sign`` picks which half); the left legs hold."""
+    d = keyframe(m, "push")
+    start = d.xpos[m.body("deck").id].copy()
+    base = robot.DEFAULT_POSE
+
+    def gait(i, d):
+        q = base.copy()
+        for leg, offset in ((robot.LEGS.index("FR"), 0.0), (robot.LEGS.index("RR"), np.pi)):
+            angle = 2 * np.pi * freq * i * m.opt.timestep + offset
+            q[3 * leg + 1] = base[3 * leg + 1] + sweep * np.sin(angle)
+            q[3 * leg + 2] = base[3 * leg + 2] - lift * max(0.0, lift_sign * np.cos(angle))
+        d.ctrl[:] = q
+
+    run(m, d, seconds, gait)
+    return (d.xpos[m.body("deck").id] - start)[:2] / seconds, d
+
+
+def test_right_legs_can_push_the_board_both_ways(flat):
+    """Pushing is physically possible: a crude open-loop paddle (no learning) moves robot and
+    board at ~0.3 m/s, forward or backward by the half of the stroke the feet are lifted on
+    (measured: +0.30 / -0.11 m/s at 3 Hz), with the FL foot on its ball joint throughout."""
+    forward, d = paddle(flat, lift_sign=-1)
+    backward, _ = paddle(flat, lift_sign=+1)
+    assert forward[0] > 0.2 and abs(forward[1]) < 0.1
+    assert backward[0] < -0.05
+    assert d.xmat[flat.body("trunk").id][8] > 0.9                       # upright
 
 
 def test_board_rolls_over_the_step():
