@@ -12,8 +12,11 @@ set -u
 cmd=$1; name=$2; shift 2
 run="runs/$name"; log="runs/$name.log"
 
-pack() {  # the run dir as $OUT/NAME.tgz, split in 15 MB parts when larger (join with cat)
-  tar czf "/tmp/$name.tgz" -C runs "$name" "$name.log"
+pack() {  # config, metrics, log and the latest checkpoint as $OUT/NAME.tgz, in 15 MB parts
+  local latest                          # when larger (join with cat); TensorBoard files stay
+  latest=$(ls "$run/checkpoints" 2>/dev/null | grep -E '^[0-9]+$' | sort -n | tail -n 1)
+  tar czf "/tmp/$name.tgz" -C runs "$name.log" "$name/config.json" "$name/metrics.jsonl" \
+    ${latest:+"$name/checkpoints/$latest"}
   rm -f "$OUT/$name.tgz"*
   if [ "$(stat -c %s "/tmp/$name.tgz")" -gt 15000000 ]; then
     split -b 15m -d "/tmp/$name.tgz" "$OUT/$name.tgz.part"
