@@ -175,13 +175,13 @@ def summarize(initial: dict, rec: dict) -> dict:
 def evaluate(params, learner_config, base_env_config, scenario: str, episodes: int = 10,
              seed: int = 0, seconds=None, cycle_period=None, command=DEFAULT_COMMAND) -> dict:
     """Summary of ``episodes`` deterministic episodes of ``scenario`` (one per env, in parallel)."""
-    from dhal_jax.rollout import cached_env, run_rollout
+    from dhal_jax.rollout import cached_env, run_episodes
 
     check(episodes >= 1, f"--episodes must be >= 1, got {episodes}")
     cfg = scenario_config(base_env_config, scenario, seconds, cycle_period, command)
     env = cached_env("skateboard", cfg)
-    initial, rec = run_rollout(env, params, learner_config, jax.random.PRNGKey(seed), episodes,
-                               cfg.episode_steps)
+    initial, rec = run_episodes(env, params, learner_config, jax.random.PRNGKey(seed), episodes,
+                                cfg.episode_steps)
     return summarize(initial, rec)
 
 

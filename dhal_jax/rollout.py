@@ -17,6 +17,10 @@ from state ``t`` to ``t + 1``:
   ``foot_board_contact``, ``foot_ground_contact``, ``wheel_contact``;
 - ``time``: (t + 1) x control_dt.
 
+``run_episodes`` runs more envs than one rollout should hold in batches of at most
+``max_batch`` (default ``CPU_MAX_BATCH`` on the CPU backend: jaxlib 0.10.2's XLA:CPU never
+returns from this program at >= ~64 envs, 32 and 48 run) with keys folded from ``key``.
+
 Where an episode ended (``done``) the pose and contact fields are those of the fresh episode
 the env auto-reset to (the world keeps only reward/done/metrics/dynamics of the ended step).
 ``initial`` holds the reset state's ``base_pos``, ``qpos`` and SimFrame ``sim`` (leading axis
@@ -122,6 +126,25 @@ def run_rollout(env, params, cfg, key, num_envs: int = 1, num_steps: int | None 
     key = jnp.asarray(np.asarray(key))
     fn = compiled_rollout(env, cfg, int(num_envs), int(num_steps))
     return jax.device_get(fn(params, key))
+
+
+#: Largest rollout batch on the CPU backend (module docstring).
+CPU_MAX_BATCH = 32
+
+
+def run_episodes(env, params, cfg, key, num_envs: int, num_steps: int | None = None, max_batch=None):
+    """``run_rollout`` of ``num_envs`` envs in batches of at most ``max_batch`` (default: all at
+    once on accelerators, ``CPU_MAX_BATCH`` on CPU); one batch uses ``key`` itself, batch ``i``
+    of several ``fold_in(key, i)``. Returns the concatenated ``(initial, records)``."""
+    if max_batch is None:
+        max_batch = CPU_MAX_BATCH if jax.default_backend() == "cpu" else num_envs
+    if num_envs <= max_batch:
+        return run_rollout(env, params, cfg, key, num_envs, num_steps)
+    batches = -(-num_envs // max_batch)
+    size = -(-num_envs // batches)            # equal batches: one compiled size
+    parts = [run_rollout(env, params, cfg, jax.random.fold_in(key, i), size, num_steps)
+             for i in range(batches)]
+    return jax.tree.map(lambda *xs: np.concatenate(xs, axis=0)[:num_envs], *parts)
 
 
 def episode(records: dict, index: int = 0) -> dict:

@@ -11,7 +11,7 @@ from dhal_jax import eval as ev
 from dhal_jax import sim2sim
 from dhal_jax.envs.config import EnvConfig
 from dhal_jax.envs.randomization import nominal_dr
-from dhal_jax.rollout import cached_env, run_rollout
+from dhal_jax.rollout import cached_env, run_episodes, run_rollout
 from rollout_fakes import fresh_params, save_fake_checkpoint, small_learner_config
 
 KEYS = {"success_rate", "episodes", "mean_distance", "glide_feet_on_board_frac",
@@ -121,6 +121,19 @@ def test_evaluate_fresh_policy(policy):
     assert s["episodes"] == 1 and 0.0 <= s["success_rate"] <= 1.0
     assert s["success_rate"] == 0.0            # 1 s is too short for a cycle and 5 m
     assert s["mean_distance"] >= 0.0 and s["falls"] in (0, 1)
+
+
+def test_episodes_run_in_batches(policy):
+    """run_episodes splits a large evaluation into equal rollouts with folded keys."""
+    params, cfg = policy
+    env = cached_env("skateboard", ev.scenario_config(EnvConfig(), "ceramic", SECONDS))
+    key, steps = jax.random.PRNGKey(3), env.config.episode_steps
+    initial, rec = run_episodes(env, params, cfg, key, 2, steps, max_batch=1)
+    assert rec["base_pos"].shape[:2] == (2, steps) and initial["base_pos"].shape == (2, 3)
+    for i in range(2):
+        _, one = run_rollout(env, params, cfg, jax.random.fold_in(key, i), 1, steps)
+        np.testing.assert_array_equal(rec["base_pos"][i], one["base_pos"][0])
+    assert not np.array_equal(rec["base_pos"][0], rec["base_pos"][1])
 
 
 def test_cli_writes_json(policy, tmp_path, capsys):
