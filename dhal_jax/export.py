@@ -14,7 +14,7 @@ arrays keep the leading mode axis) and ``meta``, a JSON string (sizes, policy ty
 encoder strides, PD gains and action mapping). ``numpy_policy(path)`` rebuilds the controller
 in float64 numpy with no JAX or flax import.
 
-CLI: ``python -m dhal_jax.export --checkpoint RUN --out policy.npz``.
+CLI: ``python -m dhal_jax.export [--checkpoint RUN] --out policy.npz`` (default: the shipped policy).
 """
 
 import json
@@ -185,7 +185,7 @@ def main(argv=None) -> int:
     from dhal_jax.eval import OneLineParser, cli_errors, load_skateboard_policy, print_error
 
     parser = OneLineParser(prog="python -m dhal_jax.export", description=__doc__.split("\n")[0])
-    parser.add_argument("--checkpoint", required=True, help="run dir or checkpoint dir")
+    parser.add_argument("--checkpoint", default=None, help="run dir or checkpoint dir (default: the shipped policy)")
     parser.add_argument("--out", default="policy.npz", help="output .npz (default policy.npz)")
     try:
         args = parser.parse_args(argv)
