@@ -29,6 +29,7 @@ push-phase steps outside it; also per phase) and mean board cycles. Bad input pr
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 import jax
@@ -268,9 +269,13 @@ def run_cli(argv, arg_parser, evaluate_fn) -> int:
         scenarios = scenario_list(args.scenario)
         command = parse_command(args.command)
         policy = load_skateboard_policy(args.checkpoint, args.nominal)
-        results = {s: evaluate_fn(policy.params, policy.learner_config, policy.env_config, s,
-                                  args.episodes, args.seed, args.seconds, args.cycle_period, command)
-                   for s in scenarios}
+        results = {}
+        for s in scenarios:     # progress on stderr: a CPU evaluation takes minutes per scenario
+            start = time.perf_counter()
+            results[s] = evaluate_fn(policy.params, policy.learner_config, policy.env_config, s,
+                                     args.episodes, args.seed, args.seconds, args.cycle_period, command)
+            print(f"{s}: {args.episodes} episodes in {time.perf_counter() - start:.0f} s, "
+                  f"success {results[s]['success_rate']:.2f}", file=sys.stderr, flush=True)
     except cli_errors() as err:
         return print_error(err)
     write_json(results, args.out)

@@ -142,7 +142,9 @@ def test_cli_writes_json(policy, tmp_path, capsys):
     out = tmp_path / "eval.json"
     assert ev.main(["--checkpoint", str(run), "--scenario", "ceramic", "--episodes", "1",
                     "--seconds", str(SECONDS), "--out", str(out)]) == 0
-    printed = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    printed = json.loads(captured.out)
+    assert captured.err.startswith("ceramic: 1 episodes in ")          # progress per scenario
     assert json.loads(out.read_text()) == printed
     assert set(printed) == {"ceramic"} and KEYS <= set(printed["ceramic"])
 
