@@ -19,7 +19,6 @@ vs 2.04. Bad input prints one ``error: ...`` line and exits with status 2.
 
 import dataclasses
 import functools
-import json
 import sys
 
 import jax
@@ -28,7 +27,7 @@ import numpy as np
 
 from dhal_jax.config_utils import ConfigError, check
 from dhal_jax.envs import make, robot
-from dhal_jax.eval import parse_command
+from dhal_jax.eval import OneLineParser, parse_command, print_error, write_json
 
 #: pose -> (glide_reset_fraction selecting its keyframe at reset, joint targets held)
 POSES = {"glide": (1.0, robot.GLIDE_POSE), "push": (0.0, robot.DEFAULT_POSE)}
@@ -87,8 +86,6 @@ def parse_env_overrides(items) -> dict:
 
 
 def main(argv=None) -> int:
-    from dhal_jax.eval import OneLineParser
-
     p = OneLineParser(prog="python -m dhal_jax.experiments.pose_rewards", description=__doc__.split("\n")[0])
     p.add_argument("--seconds", type=float, default=4.0)
     p.add_argument("--command", default="1.0,0.0", help="vx,yaw")
@@ -100,9 +97,8 @@ def main(argv=None) -> int:
         env_overrides = parse_env_overrides(args.overrides)
         results = {pose: pose_rewards(pose, args.seconds, command, args.seed, **env_overrides) for pose in POSES}
     except ConfigError as err:
-        print(f"error: {str(err).splitlines()[0]}", file=sys.stderr)
-        return 2
-    print(json.dumps(results, indent=2))
+        return print_error(err)
+    write_json(results, None)
     return 0
 
 
