@@ -167,7 +167,8 @@ def parse_overrides(items) -> dict:
     return out
 
 
-def apply_overrides(cfg: TrainConfig, overrides: dict) -> TrainConfig:
+def apply_overrides(cfg, overrides: dict):
+    """``cfg`` (TrainConfig, or any config dataclass) with dotted ``key=text`` overrides applied."""
     for key, text in overrides.items():
         cfg = _set_path(cfg, key.split("."), text, key)
     return cfg
@@ -261,6 +262,10 @@ def init_train_state(cfg: TrainConfig, env) -> TrainState:
     return jax.tree.map(_strong, ts)
 
 
+def _leaf_shapes(tree) -> dict:
+    return {jax.tree_util.keystr(k): v.shape for k, v in jax.tree_util.tree_leaves_with_path(tree)}
+
+
 def warm_start_params(path, fresh: learner_lib.Params) -> learner_lib.Params:
     """The policy parameters saved under ``path``, checked against the ``fresh`` ones (same
     observation sizes, same network layout); CheckpointError naming the first difference."""
@@ -268,8 +273,7 @@ def warm_start_params(path, fresh: learner_lib.Params) -> learner_lib.Params:
     if saved.obs_spec != fresh.obs_spec:
         raise CheckpointError(f"init_from={path}: its policy was built for {saved.obs_spec}, "
                               f"this env has {fresh.obs_spec}")
-    want = {jax.tree_util.keystr(k): v.shape for k, v in jax.tree_util.tree_leaves_with_path(fresh.network)}
-    have = {jax.tree_util.keystr(k): v.shape for k, v in jax.tree_util.tree_leaves_with_path(saved.network)}
+    want, have = _leaf_shapes(fresh.network), _leaf_shapes(saved.network)
     if want != have:
         name = next(k for k in sorted(set(want) | set(have)) if want.get(k) != have.get(k))
         raise CheckpointError(f"init_from={path}: network parameter {name} is {have.get(name)} there, "

@@ -82,7 +82,7 @@ def rollout(env):
 
 def _max_term(env, weight):
     """Largest per-step value of a term whose expression peaks at 1 (weight x dt)."""
-    return getattr(env.weights, weight) * env.config.control_dt
+    return getattr(env.config.rewards, weight) * env.config.control_dt
 
 
 def _glide_steps(rollout):

@@ -74,7 +74,6 @@ class SkateboardEnv:
 
     def __init__(self, config: EnvConfig = EnvConfig()):
         self.config = config
-        self.weights = config.rewards
         self.mj_model = load_scene(config)
         self.model = mjx.put_model(self.mj_model)
         self.idx = SceneIndex.build(self.mj_model)
@@ -190,7 +189,7 @@ class SkateboardEnv:
         contacts = detect_contacts(sim, info["contacts"], cfg)
         phase = phase_step(info["phase"], command, cfg.control_dt, cfg)
         reward, terms = compute_rewards(sim, info["sim"], action, info["last_action"], contacts,
-                                        phase, command, cfg, self.weights, cfg.control_dt)
+                                        phase, command, cfg, cfg.rewards, cfg.control_dt)
         # a blown-up step earns nothing (its frame is the reset keyframe's, not the robot's)
         reward = {g: jnp.where(bad, 0.0, r) for g, r in reward.items()}
         failed = check_termination(sim, cfg) | bad

@@ -17,7 +17,6 @@ push-phase steps: push group 1.77 on the deck vs 2.09 in the push pose; sim2real
 vs 2.04. Bad input prints one ``error: ...`` line and exits with status 2.
 """
 
-import dataclasses
 import functools
 import sys
 
@@ -25,8 +24,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dhal_jax.config_utils import ConfigError, check
+from dhal_jax.config_utils import ConfigError, check, fields_dict, replace_checked
 from dhal_jax.envs import make, robot
+from dhal_jax.envs.config import EnvConfig
 from dhal_jax.eval import OneLineParser, parse_command, print_error, write_json
 
 #: pose -> (glide_reset_fraction selecting its keyframe at reset, joint targets held)
@@ -50,15 +50,16 @@ def _hold(env, steps: int, action, key):
     return out
 
 
-def pose_rewards(pose: str, seconds: float = 4.0, command=(1.0, 0.0), seed: int = 0, **env_overrides) -> dict:
-    """Per-term reward sums of holding ``pose`` (module docstring)."""
+def pose_rewards(pose: str, seconds: float = 4.0, command=(1.0, 0.0), seed: int = 0,
+                 env_config: EnvConfig = EnvConfig()) -> dict:
+    """Per-term reward sums of holding ``pose`` (module docstring) in ``env_config``."""
     check(pose in POSES, f"unknown pose {pose!r}; choose one of {', '.join(POSES)}")
     check(seconds > 0, f"--seconds must be > 0, got {seconds}")
     fraction, q = POSES[pose]
     vx, yaw = command
-    env = make("skateboard", **dict(dict(obs_noise=False, randomize=False, push_robots=False,
-                                         cmd_vx_range=(vx, vx), cmd_yaw_range=(yaw, yaw),
-                                         glide_reset_fraction=fraction), **env_overrides))
+    cfg = replace_checked(env_config, obs_noise=False, randomize=False, push_robots=False,
+                          cmd_vx_range=(vx, vx), cmd_yaw_range=(yaw, yaw), glide_reset_fraction=fraction)
+    env = make("skateboard", **fields_dict(cfg))
     steps = int(round(seconds / env.config.control_dt))
     hold = jax.jit(functools.partial(_hold, env, steps))
     metrics, push, done, trunc = jax.device_get(hold(jnp.asarray(hold_action(q)), jax.random.PRNGKey(seed)))
@@ -72,17 +73,14 @@ def pose_rewards(pose: str, seconds: float = 4.0, command=(1.0, 0.0), seed: int 
     }
 
 
-def parse_env_overrides(items) -> dict:
-    """``["env.rewards.lin_vel=2", "env.scene=slope"]`` -> EnvConfig fields (values parsed)."""
-    from dhal_jax.train import apply_overrides, build_config, parse_overrides
+def parse_env_overrides(items) -> EnvConfig:
+    """``["env.rewards.lin_vel=2", "env.scene=slope"]`` -> the EnvConfig with those values."""
+    from dhal_jax.train import apply_overrides, parse_overrides
 
     overrides = parse_overrides(items)
     for key in overrides:
         check(key.startswith("env."), f"only env.KEY=VALUE overrides apply here, got {key!r}")
-    cfg = apply_overrides(build_config("smoke"), overrides).env
-    defaults = build_config("smoke").env
-    return {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)
-            if getattr(cfg, f.name) != getattr(defaults, f.name)}
+    return apply_overrides(EnvConfig(), {k[len("env."):]: v for k, v in overrides.items()})
 
 
 def main(argv=None) -> int:
@@ -94,8 +92,8 @@ def main(argv=None) -> int:
     try:
         args = p.parse_args(argv)
         command = parse_command(args.command)
-        env_overrides = parse_env_overrides(args.overrides)
-        results = {pose: pose_rewards(pose, args.seconds, command, args.seed, **env_overrides) for pose in POSES}
+        env_config = parse_env_overrides(args.overrides)
+        results = {pose: pose_rewards(pose, args.seconds, command, args.seed, env_config) for pose in POSES}
     except ConfigError as err:
         return print_error(err)
     write_json(results, None)
