@@ -7,7 +7,8 @@ timed call runs after one warm-up call and ends with ``block_until_ready``.
 
 env: raw MJX physics steps/s of the scene (``vmap(mjx.step)`` in a jitted ``lax.scan``,
 nominal model) and full ``env.step`` env-steps/s (random actions in [-3, 3], auto-reset
-included), at each batch size.
+included), at each batch size; ``key=value`` overrides of ``EnvConfig`` (as ``env.KEY=`` for
+``dhal_jax.train``) measure a variant, e.g. ``python -m dhal_jax.bench env solver_iterations=3``.
 
 train: end-to-end training env-steps/s of a preset (``--preset paper``, ``key=value``
 overrides as for ``dhal_jax.train``), time per iteration, compile time of the training
@@ -25,7 +26,7 @@ import jax
 import jax.numpy as jnp
 from dhal_jax.envs.mjx_quiet import mjx
 
-from dhal_jax.config_utils import ConfigError
+from dhal_jax.config_utils import ConfigError, fields_dict
 from dhal_jax.envs import make, robot
 
 
@@ -68,7 +69,11 @@ def env_rollout(env, state, key, steps):
 
 def bench_env(args) -> dict:
     """Physics and env throughput of the skateboard scene at each ``args.envs`` batch."""
-    env = make("skateboard", scene=args.scene)
+    from dhal_jax import train
+    from dhal_jax.envs.config import EnvConfig
+
+    env_cfg = train.apply_overrides(EnvConfig(scene=args.scene), train.parse_overrides(args.overrides))
+    env = make("skateboard", **fields_dict(env_cfg))
     key = jax.random.PRNGKey(args.seed)
     results = []
     for n in args.envs:
@@ -89,6 +94,7 @@ def bench_env(args) -> dict:
             "reset_compile_s": reset_compile,
         })
     return {"benchmark": "env", "scene": args.scene, "steps": args.steps,
+            "overrides": dict(train.parse_overrides(args.overrides)),
             "decimation": env.config.decimation, "device": str(jax.devices()[0]),
             "backend": jax.default_backend(), "results": results}
 
@@ -99,6 +105,7 @@ def add_env_parser(sub) -> None:
     p.add_argument("--steps", type=int, default=100, help="control steps per timed rollout")
     p.add_argument("--scene", default="flat", help="scene name (mjcf/scene_<scene>.xml)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("overrides", nargs="*", metavar="key=value", help="EnvConfig overrides")
     p.set_defaults(run=bench_env)
 
 

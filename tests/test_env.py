@@ -249,3 +249,7 @@ def test_bench_cli_rejects_bad_arguments(capsys):
         bench.main(["env", "--envs", "0"])
     assert bench.main(["env", "--scene", "moon", "--envs", "1", "--steps", "1"]) == 2
     assert "unknown scene 'moon'" in capsys.readouterr().err
+    assert bench.main(["env", "--envs", "1", "--steps", "1", "solver_iterations=0"]) == 2
+    assert "solver_iterations must be >= 1" in capsys.readouterr().err
+    assert bench.main(["env", "--envs", "1", "--steps", "1", "wheels=9"]) == 2
+    assert "unknown key 'wheels'" in capsys.readouterr().err
