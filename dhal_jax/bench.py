@@ -7,8 +7,9 @@ timed call runs after one warm-up call and ends with ``block_until_ready``.
 
 env: raw MJX physics steps/s of the scene (``vmap(mjx.step)`` in a jitted ``lax.scan``,
 nominal model) and full ``env.step`` env-steps/s (random actions in [-3, 3], auto-reset
-included), at each batch size; ``key=value`` overrides of ``EnvConfig`` (as ``env.KEY=`` for
-``dhal_jax.train``) measure a variant, e.g. ``python -m dhal_jax.bench env solver_iterations=3``.
+included; skipped with ``--physics-only``), at each batch size. ``key=value`` overrides of
+``EnvConfig`` (``env.KEY=`` of ``dhal_jax.train``) measure a variant:
+``python -m dhal_jax.bench env --physics-only solver_iterations=3``.
 
 train: end-to-end training env-steps/s of a preset (``--preset paper``, ``key=value``
 overrides as for ``dhal_jax.train``), time per iteration, compile time of the training
@@ -83,16 +84,13 @@ def bench_env(args) -> dict:
         physics, physics_compile = _compile(lambda d: physics_rollout(env.model, d, substeps),
                                             state.pipeline_state)
         physics_s = _timed(physics, state.pipeline_state)
-        rollout, env_compile = _compile(lambda s, k: env_rollout(env, s, k, args.steps), state, key)
-        env_s = _timed(rollout, state, key)
-        results.append({
-            "envs": n,
-            "physics_steps_per_s": n * substeps / physics_s,
-            "env_steps_per_s": n * args.steps / env_s,
-            "physics_compile_s": physics_compile,
-            "env_compile_s": env_compile,
-            "reset_compile_s": reset_compile,
-        })
+        row = {"envs": n, "physics_steps_per_s": n * substeps / physics_s,
+               "physics_compile_s": physics_compile, "reset_compile_s": reset_compile}
+        if not args.physics_only:
+            rollout, env_compile = _compile(lambda s, k: env_rollout(env, s, k, args.steps), state, key)
+            env_s = _timed(rollout, state, key)
+            row.update(env_steps_per_s=n * args.steps / env_s, env_compile_s=env_compile)
+        results.append(row)
     return {"benchmark": "env", "scene": args.scene, "steps": args.steps,
             "overrides": dict(train.parse_overrides(args.overrides)),
             "decimation": env.config.decimation, "device": str(jax.devices()[0]),
@@ -105,6 +103,7 @@ def add_env_parser(sub) -> None:
     p.add_argument("--steps", type=int, default=100, help="control steps per timed rollout")
     p.add_argument("--scene", default="flat", help="scene name (mjcf/scene_<scene>.xml)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--physics-only", action="store_true", help="skip the env.step rollout")
     p.add_argument("overrides", nargs="*", metavar="key=value", help="EnvConfig overrides")
     p.set_defaults(run=bench_env)
 
