@@ -26,7 +26,9 @@ NaN in the iteration), ``learner/<name>`` (from ``learner.update``: ``policy_los
 ``value_loss/<critic>``, ``entropy``, ``approx_kl``, ``clip_fraction``, ``lr``,
 ``dynamics/{mse,bce,kl}``, ``mode_entropy``, ``mode_usage/<k>``),
 ``episode/count`` and, when episodes ended in the iteration, ``episode/return_<group>``,
-``episode/return`` and ``episode/length`` (means over those episodes).
+``episode/return`` and ``episode/length`` (means over those episodes). Each env enters its
+first episode at a random step (``env.start``, as the reference's ``init_at_random_ep_len``),
+so that episode's length counts the skipped steps but its return only what the run earned.
 
 The iteration (Fig. 3): ``num_steps`` of ``learner.act`` + vmapped ``env.step`` in a
 ``lax.scan``, then ``learner.update`` (per-critic GAE, PPO epochs, dynamics loss). All
@@ -245,9 +247,10 @@ def _strong(x):
 
 
 def reset_env_batch(cfg: TrainConfig, env, key):
-    """All ``cfg.num_envs`` envs reset from ``key`` (one key per global env index)."""
+    """All ``cfg.num_envs`` envs started from ``key`` (one key per global env index), each
+    at a random step of its first episode (``env.start``), so the batch is not in lockstep."""
     env_ids = jnp.arange(cfg.num_envs, dtype=jnp.int32)
-    return jax.jit(jax.vmap(env.reset))(env_keys(key, env_ids))
+    return jax.jit(jax.vmap(env.start))(env_keys(key, env_ids))
 
 
 def init_train_state(cfg: TrainConfig, env) -> TrainState:
@@ -258,7 +261,7 @@ def init_train_state(cfg: TrainConfig, env) -> TrainState:
     env_state = reset_env_batch(cfg, env, k_reset)
     ts = TrainState(learner=ls, env_state=env_state, key=k_train, iteration=jnp.int32(0),
                     env_ids=env_ids, episode_return=jnp.zeros((cfg.num_envs, len(GROUPS)), jnp.float32),
-                    episode_length=jnp.zeros((cfg.num_envs,), jnp.float32))
+                    episode_length=jnp.copy(env_state.metrics["episode_length"]))
     return jax.tree.map(_strong, ts)
 
 
@@ -381,9 +384,9 @@ class Trainer:
         """``ts`` with every env reset and the episode statistics cleared (resuming from a
         checkpoint saved with ``checkpoint_env_state=False``)."""
         key = jax.random.fold_in(ts.key, ts.iteration)
-        fresh = ts.replace(env_state=reset_env_batch(self.cfg, self.env, key),
-                           episode_return=jnp.zeros_like(ts.episode_return),
-                           episode_length=jnp.zeros_like(ts.episode_length))
+        env_state = reset_env_batch(self.cfg, self.env, key)
+        fresh = ts.replace(env_state=env_state, episode_return=jnp.zeros_like(ts.episode_return),
+                           episode_length=jnp.copy(env_state.metrics["episode_length"]))
         return self.placement.put(jax.tree.map(_strong, fresh))
 
     def abstract_state(self) -> TrainState:

@@ -124,6 +124,19 @@ def test_timeout_sets_done_and_truncation_and_resets(env, pair, step_fn):
                                   np.asarray(pair.obs["critic"][0, CRITIC_SLICES["command"]]))
 
 
+def test_start_enters_the_first_episode_at_a_random_step(env, resets):
+    started = jax.jit(jax.vmap(env.start))(jax.random.split(jax.random.PRNGKey(0), N_RESET))
+    step = np.asarray(started.info["step"])
+    assert np.all((step >= 0) & (step < env.config.episode_steps)) and len(set(step)) > N_RESET // 2
+    period = env.config.cycle_period_s
+    clock = np.where(is_glide(started), 0.0, period / 4) + step * env.config.control_dt
+    np.testing.assert_allclose(np.asarray(started.info["phase"].t), clock, rtol=1e-5)
+    phi = np.sin(2 * np.pi * clock / period) * (np.asarray(started.info["phase"].still) < 0.5)
+    np.testing.assert_allclose(np.asarray(started.obs["actor"][:, -1, FRAME_SLICES["phase"]])[:, 0], phi,
+                               atol=1e-4)
+    assert np.all(np.asarray(resets.info["step"]) == 0), "reset (every later episode) starts at 0"
+
+
 def test_nan_in_one_env_resets_only_that_env(pair, step_fn):
     qvel = pair.pipeline_state.qvel.at[0, 0].set(jnp.nan)
     out = step_fn(pair.replace(pipeline_state=pair.pipeline_state.replace(qvel=qvel)), jnp.zeros((2, 12)))

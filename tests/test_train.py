@@ -65,16 +65,18 @@ def test_metrics_have_documented_keys_and_finite_values(short_run):
 
 
 def test_episode_statistics_count_each_timeout_once(short_run):
-    cfg, _, _, records, _ = short_run
-    # 4 x 16 steps, episodes of 50 steps: every env times out once, in iteration 3 (steps 49-64)
+    cfg, _, ts, records, _ = short_run
+    # 4 x 16 = 64 steps, episodes of 50 steps entered at a random step t0 in [0, 50): every env
+    # times out at step 50 - t0 (<= 50), and a second time at step 100 - t0 only if t0 >= 36
     assert cfg.env.episode_steps == 50 and cfg.num_steps == 16
-    assert [r["episode/count"] for r in records] == [0, 0, 0, cfg.num_envs]
-    last = records[3]
-    assert last["episode/length"] == pytest.approx(50.0)
-    assert last["episode/return"] == pytest.approx(sum(last[f"episode/return_{g}"] for g in GROUPS))
-    # per-step group rewards of iterations 0-2 (48 of the 50 steps) bound the return from below
-    partial = sum(r["reward/total"] for r in records[:3]) * cfg.num_steps
-    assert last["episode/return"] >= partial * 0.999
+    count = sum(r["episode/count"] for r in records)
+    assert cfg.num_envs <= count < 2 * cfg.num_envs
+    ended = [r for r in records if r["episode/count"]]
+    assert all(r["episode/length"] == pytest.approx(50.0) for r in ended), "timeouts, full length"
+    for r in ended:
+        assert r["episode/return"] == pytest.approx(sum(r[f"episode/return_{g}"] for g in GROUPS))
+    # the running length of every env is its env's step counter
+    np.testing.assert_array_equal(np.asarray(ts.episode_length), np.asarray(ts.env_state.pipeline_state.t))
 
 
 def test_progress_line_reports_iteration_and_eta(short_run):
@@ -82,7 +84,16 @@ def test_progress_line_reports_iteration_and_eta(short_run):
     lines = [line for line in text.strip().splitlines() if line.startswith("it ")]
     assert len(lines) == 2
     assert lines[-1].startswith("it 4/4 |") and "steps/s" in lines[-1] and "ETA" in lines[-1]
-    assert "glide" in lines[-1] and "ep len 50" in lines[-1]
+    assert "glide" in lines[-1] and "ep len 50 " in lines[-1]
+
+
+def test_a_fresh_batch_is_not_in_lockstep():
+    """The trainer's envs start at random steps of their first episode (``env.start``)."""
+    cfg = toy_config()
+    trainer = train.get_trainer(cfg)
+    for ts in (trainer.init_state(cfg.seed), trainer.with_fresh_envs(trainer.init_state(cfg.seed))):
+        t = np.asarray(ts.env_state.pipeline_state.t)
+        assert np.all((t >= 0) & (t < cfg.env.episode_steps)) and len(set(t)) > cfg.num_envs // 2
 
 
 def test_overrides_reach_nested_configs():

@@ -22,7 +22,8 @@ bootstraps with ``info["terminal_critic"]``). Ended envs restart from a fresh ``
 
 Reset: with probability ``glide_reset_fraction`` the ``glide`` keyframe (all feet on the
 deck, deck level), else the ``push`` keyframe; the push start begins its cycle clock at
-T/4 (phase 1, the push half of the cycle).
+T/4 (phase 1, the push half of the cycle). ``start`` (the trainer's first reset of a batch)
+enters that first episode at a random step.
 """
 
 import jax
@@ -146,6 +147,17 @@ class SkateboardEnv:
     # --- interface ---
     def reset(self, key) -> State:
         """A fresh episode (see module docstring)."""
+        return self._reset(key, jnp.int32(0))
+
+    def start(self, key) -> State:
+        """A fresh episode entered at a random control step of its length (clock, phase,
+        command resampling and timeout all advanced): a batch started at once then does not
+        switch phases, resample commands and time out in lockstep (the reference's trainer
+        does the same: legged_gym's ``init_at_random_ep_len``). Later episodes start at 0."""
+        k_reset, k_step = jax.random.split(key)
+        return self._reset(k_reset, jax.random.randint(k_step, (), 0, self.config.episode_steps))
+
+    def _reset(self, key, first_step) -> State:
         cfg = self.config
         k_pose, k_cmd, k_dr, k_obs, k_next = jax.random.split(key, 5)
         glide = jax.random.uniform(k_pose) < cfg.glide_reset_fraction
@@ -153,7 +165,8 @@ class SkateboardEnv:
         target = jnp.where(glide, jnp.asarray(robot.GLIDE_POSE), jnp.asarray(robot.DEFAULT_POSE))
         command = sample_command(k_cmd, cfg)
         period = jnp.float32(cfg.cycle_period_s)
-        phase = phase_init(period, jnp.where(glide, 0.0, period / 4), command, cfg)
+        clock = jnp.where(glide, 0.0, period / 4) + first_step * jnp.float32(cfg.control_dt)
+        phase = phase_init(period, clock, command, cfg)
         dr = sample_dr(k_dr, cfg)
         sim = read_frame(d, self.idx)
         contacts = detect_contacts(sim, contacts_init(), cfg)
@@ -162,11 +175,12 @@ class SkateboardEnv:
         zero = jnp.float32(0.0)
         terms = {name: zero for name in TERM_WEIGHTS}     # no reward before the first step
         info = {"truncation": zero, "terminal_critic": critic, "rng": k_next,
-                "step": jnp.int32(0), "command": command, "last_action": last_action,
+                "step": jnp.asarray(first_step, jnp.int32), "command": command, "last_action": last_action,
                 "target": target, "phase": phase, "contacts": contacts, "dr": dr, "sim": sim}
         return State(pipeline_state=d, obs={"actor": actor, "critic": critic, "dynamics": dynamics},
                      reward={g: zero for g in GROUPS}, done=zero,
-                     metrics=self._metrics(terms, phase, command, zero, zero), info=info)
+                     metrics=self._metrics(terms, phase, command, zero, info["step"].astype(jnp.float32)),
+                     info=info)
 
     def step(self, state: State, action) -> State:
         """One control step of one env; ``action`` (12,) in [-3, 3]. Auto-resets ended episodes."""

@@ -151,8 +151,14 @@ class ToyHybridEnv:
 
     # --- interface ---
     def reset(self, key) -> State:
-        p = self._initial(key, jnp.int32(0))
-        return self._observe_reset(p)
+        return self._observe_reset(self._initial(key, jnp.int32(0)))
+
+    def start(self, key) -> State:
+        """A fresh episode entered at a random step (as ``SkateboardEnv.start``)."""
+        k_reset, k_step = jax.random.split(key)
+        t = jax.random.randint(k_step, (), 0, self.config.episode_steps)
+        state = self._observe_reset(self._initial(k_reset, jnp.int32(0)).replace(t=t))
+        return state.replace(metrics=dict(state.metrics, episode_length=t.astype(jnp.float32)))
 
     def _observe_reset(self, p: ToyPhys) -> State:
         key, k_noise = jax.random.split(p.key)
