@@ -7,7 +7,7 @@
 #   bash experiments/device_train.sh watch  NAME WAIT_SECONDS
 #   bash experiments/device_train.sh finish NAME            # waits for the trainer to stop
 # `start` resumes runs/NAME from carried/NAME.tgz when present. TRAIN_SECONDS bounds the
-# trainer's wall clock (SIGINT, the last periodic checkpoint survives).
+# trainer's wall clock (SIGINT: the last periodic checkpoint, every 20 iterations, survives).
 set -u
 cmd=$1; name=$2; shift 2
 run="runs/$name"; log="runs/$name.log"
@@ -46,7 +46,7 @@ case "$cmd" in
       tar xzf "carried/$name.tgz" -C runs
       args=(--resume "$run" "$@")
     else
-      args=(--preset paper --out "$run" keep_checkpoints=2 checkpoint_env_state=false "$@")
+      args=(--preset paper --out "$run" keep_checkpoints=2 checkpoint_every=20 checkpoint_env_state=false "$@")
     fi
     setsid nohup timeout --signal=INT "$train_seconds" python3 -m dhal_jax.train "${args[@]}" \
       >>"$log" 2>&1 </dev/null &
