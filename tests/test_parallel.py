@@ -74,7 +74,9 @@ def test_two_devices_match_one_and_checkpoints_move_between_counts(tmp_path):
     bad = {k: v for k, v in out["metric_diffs"].items() if v > 1e-4}
     assert not bad, bad
     assert "learner/policy_loss" in out["metric_diffs"] and "reward/glide" in out["metric_diffs"]
-    assert out["param_diff"] < 1e-5
+    # float tolerance: the 2-device gradient is an all-reduce (other rounding), and Adam's
+    # normalised steps magnify rounding in near-zero gradient entries (a step is ~1e-3)
+    assert out["param_diff"] < 1e-4
     assert out["restore_2_on_1"] and out["restore_1_on_2"]
     assert out["resumed_2_on_1_iterations"] == out["resumed_1_on_2_iterations"] == 4
     assert out["resumed_param_diff"] < 1e-4
