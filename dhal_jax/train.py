@@ -14,7 +14,9 @@ learner configs (``env.scene=slope``, ``learner.num_modes=3``). ``--out DIR`` (d
 latest checkpoint with its saved config, where only iterations/chunk/checkpointing/logging
 fields (``RESUMABLE``) and ``--devices`` may change. Bad input prints one ``error: ...`` line
 and exits with status 2; a non-finite loss or reward stops the run (status 1) naming the
-iteration, keeping the last good checkpoint.
+iteration, keeping the last good checkpoint. Ctrl-C (SIGINT) stops gracefully: the running
+chunk finishes and is checkpointed (status 130); a second Ctrl-C aborts at once, keeping the
+last periodic checkpoint.
 
 A run directory holds ``config.json`` (resolved config), ``checkpoints/<iteration>/``
 (orbax, see ``io/checkpoints.py``), ``metrics.jsonl`` (one record per iteration) and
@@ -41,7 +43,9 @@ import dataclasses
 import functools
 import json
 import math
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any, Optional
@@ -495,9 +499,11 @@ class TrainingDiverged(RuntimeError):
     """A loss or reward became NaN/inf; the message names the iteration."""
 
 
-def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=None) -> TrainState:
+def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=None, stop=None) -> TrainState:
     """Train ``cfg`` in ``run_dir`` (new, or resumed from its latest checkpoint); progress
-    lines go to ``stream`` (default stdout). Returns the final ``TrainState``."""
+    lines go to ``stream`` (default stdout). ``stop`` (a ``GracefulStop``, or anything with a
+    ``requested`` flag) ends the run after the chunk during which it was set, checkpointed.
+    Returns the final ``TrainState``."""
     run_dir = Path(run_dir)
     trainer = get_trainer(cfg)
     if not resume:
@@ -514,16 +520,43 @@ def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=None) -> TrainSt
         logger = MetricsLogger(run_dir, start_iteration=int(ts.iteration),
                                tensorboard=cfg.tensorboard, stream=stream)
         try:
-            return _train_loop(trainer, ckpt, logger, ts, cfg, resumed=resume)
+            return _train_loop(trainer, ckpt, logger, ts, cfg, resumed=resume, stop=stop)
         finally:
             logger.close()
     finally:
         ckpt.close()
 
 
+class GracefulStop:
+    """Context: the first SIGINT only sets ``requested`` (the loop stops after its chunk);
+    a second one raises KeyboardInterrupt as usual."""
+
+    def __init__(self):
+        self.requested = False
+        self._previous = None
+
+    def handle(self, signum=None, frame=None):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print("\nstopping after this chunk, with a checkpoint (Ctrl-C again to abort) ...",
+              file=sys.stderr, flush=True)
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():   # signals reach only it
+            self._previous = signal.signal(signal.SIGINT, self.handle)
+        return self
+
+    def __exit__(self, *exc):
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+        return False
+
+
 def _train_loop(trainer: Trainer, ckpt: Checkpointer, logger: MetricsLogger, ts: TrainState,
-                cfg: TrainConfig, resumed: bool) -> TrainState:
-    """Chunks until ``cfg.iterations``: log, check for NaN, checkpoint, print progress."""
+                cfg: TrainConfig, resumed: bool, stop=None) -> TrainState:
+    """Chunks until ``cfg.iterations`` or a ``stop`` request: log, check for NaN,
+    checkpoint, print progress."""
     it = int(ts.iteration)
     rate = RateMeter()
     last_saved = it if resumed else None
@@ -553,6 +586,8 @@ def _train_loop(trainer: Trainer, ckpt: Checkpointer, logger: MetricsLogger, ts:
         logger.progress(progress_line(it, cfg.iterations, it * cfg.steps_per_iteration,
                                       records[-1]["env_steps_per_s"], rewards, ep_len,
                                       rate.eta(cfg.iterations - it)))
+        if stop is not None and stop.requested:
+            break
     if last_saved != it:
         save_checkpoint(ckpt, ts, cfg, it)
     return ts
@@ -649,15 +684,19 @@ def main(argv=None) -> int:
     print(f"run dir {run_dir} | preset {cfg.preset} | env {cfg.env_name} | "
           f"{cfg.num_envs} envs x {cfg.num_steps} steps | {cfg.iterations} iterations | "
           f"{cfg.devices} device(s)", flush=True)
+    resume_hint = f"continue with: python -m dhal_jax.train --resume {run_dir}"
     try:
-        run(cfg, run_dir, resume=resume)
+        with GracefulStop() as stop:
+            ts = run(cfg, run_dir, resume=resume, stop=stop)
     except (ConfigError, CheckpointError) as e:     # a checkpoint that cannot be resumed
         return _fail(e, 2)
     except TrainingDiverged as e:
         return _fail(e, 1)
     except KeyboardInterrupt:
-        print(f"\ninterrupted; continue with: python -m dhal_jax.train --resume {run_dir}",
-              file=sys.stderr)
+        print(f"\ninterrupted; {resume_hint}", file=sys.stderr)
+        return 130
+    if stop.requested and int(ts.iteration) < cfg.iterations:
+        print(f"stopped at iteration {int(ts.iteration)} (checkpointed); {resume_hint}", file=sys.stderr)
         return 130
     print(f"done: {run_dir}", flush=True)
     return 0

@@ -7,7 +7,8 @@
 #   bash experiments/device_train.sh watch  NAME WAIT_SECONDS
 #   bash experiments/device_train.sh finish NAME            # waits for the trainer to stop
 # `start` resumes runs/NAME from carried/NAME.tgz when present. TRAIN_SECONDS bounds the
-# trainer's wall clock (SIGINT: the last periodic checkpoint, every 20 iterations, survives).
+# trainer's wall clock (SIGINT: the running chunk finishes and is checkpointed; periodic
+# checkpoints every 20 iterations in case the machine is taken back).
 set -u
 cmd=$1; name=$2; shift 2
 run="runs/$name"; log="runs/$name.log"

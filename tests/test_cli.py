@@ -70,3 +70,33 @@ def test_bench_train_reports_rates(capsys):
                 "learner_share"):
         assert result[key] > 0, key
     assert result["num_envs"] == 32 and "device_memory" in result
+
+
+def test_ctrl_c_finishes_the_chunk_and_checkpoints_it(tmp_path):
+    """SIGINT: the running chunk ends, is checkpointed, exit 130 with a resume hint."""
+    import signal
+
+    run_dir = tmp_path / "run"
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "dhal_jax.train", "--preset", "toy", "--out", str(run_dir),
+                             "iterations=100000", "chunk=2", "checkpoint_every=100000", "tensorboard=false"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    for line in proc.stdout:            # wait for the first finished chunk
+        if line.startswith("it "):
+            break
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-2000:]
+    assert "stopped at iteration" in err and f"--resume {run_dir}" in err
+    saved = sorted(int(p.name) for p in (run_dir / "checkpoints").iterdir() if p.name.isdigit())
+    assert saved and saved[-1] >= 2 and saved[-1] % 2 == 0      # a chunk boundary, not the periodic one
+    records = (run_dir / "metrics.jsonl").read_text().splitlines()
+    assert len(records) == saved[-1]
+
+
+def test_a_second_ctrl_c_aborts():
+    stop = train.GracefulStop()
+    stop.handle()
+    assert stop.requested
+    with pytest.raises(KeyboardInterrupt):
+        stop.handle()
