@@ -16,6 +16,10 @@ overrides as for ``dhal_jax.train``), time per iteration, compile time of the tr
 chunk, device memory, and the rollout-only env-step rate (``learner.act`` + ``env.step``, no
 update) measured in the same run; ``learner_share`` = 1 - rollout time / iteration time.
 ``python -m dhal_jax.bench train --preset smoke --iterations 2 num_envs=8 num_steps=4``
+
+cost: the learner's arithmetic per iteration from XLA's cost analysis (no timing): GFLOP and
+GB accessed of one minibatch step (PPO gradient, dynamics gradient, the whole step with both
+optimisers) and of the rollout's ``learner.act``; ``python -m dhal_jax.bench cost --preset paper``.
 """
 
 import argparse
@@ -151,11 +155,56 @@ def add_train_parser(sub) -> None:
     p.set_defaults(run=bench_train)
 
 
+def _cost(fn, *args) -> dict:
+    """XLA's cost analysis of ``jit(fn)`` for abstract ``args``: GFLOP and GB accessed."""
+    cost = jax.jit(fn).lower(*args).compile().cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    return {"gflop": cost.get("flops", 0.0) / 1e9, "gbytes": cost.get("bytes accessed", 0.0) / 1e9}
+
+
+def bench_cost(args) -> dict:
+    """Learner arithmetic per training iteration of a preset, from XLA's cost analysis of one
+    minibatch step (PPO gradient, dynamics gradient, both with the optimiser updates) and of
+    one batched ``learner.act``; device-independent counts (compiled for the local backend)."""
+    from dhal_jax import learner as L, train
+
+    cfg = train.build_config(args.preset, train.parse_overrides(args.overrides))
+    spec, lcfg = train.make_env(cfg).obs_spec, cfg.learner
+    params = L.init_learner(jax.random.PRNGKey(0), spec, lcfg)
+    m = cfg.steps_per_iteration // lcfg.num_minibatches
+    f32 = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.float32)
+    obs = lambda n: {"actor": f32(n, spec.history, spec.frame), "critic": f32(n, spec.critic)}
+    mb = L.Minibatch(obs=obs(m), action=f32(m, spec.action), log_prob=f32(m), value=f32(m, 3),
+                     returns=f32(m, 3), advantage=f32(m), next_dynamics=f32(m, spec.dynamics + spec.contacts),
+                     mode=jax.ShapeDtypeStruct((m,), jnp.int32))
+    key = jax.random.PRNGKey(0)
+    ppo = _cost(lambda p, b: jax.grad(L.ppo_loss, has_aux=True)(p, b, lcfg), params.params, mb)
+    dynamics = _cost(lambda p, b, k: jax.grad(L.dynamics_loss, has_aux=True)(
+        p, b.obs["actor"], b.next_dynamics, k, lcfg), params.params, mb, key)
+    step = _cost(lambda ls, b, k: L.minibatch_step((ls.params, ls.opt_state, ls.lr), (b, k), lcfg, None),
+                 params, mb, key)
+    act = _cost(lambda p, o, k: L.act(p, o, k, lcfg), params.params, obs(cfg.num_envs), key)
+    steps = lcfg.num_epochs * lcfg.num_minibatches
+    return {"benchmark": "cost", "preset": cfg.preset, "num_envs": cfg.num_envs, "num_steps": cfg.num_steps,
+            "minibatch": m, "minibatch_steps": steps, "backend": jax.default_backend(),
+            "per_minibatch_step": {"ppo_grad": ppo, "dynamics_grad": dynamics, "step": step},
+            "per_iteration": {"update_gflop": steps * step["gflop"], "update_gbytes": steps * step["gbytes"],
+                              "act_gflop": cfg.num_steps * act["gflop"]}}
+
+
+def add_cost_parser(sub) -> None:
+    p = sub.add_parser("cost", help="learner FLOPs and bytes per iteration (XLA cost analysis)")
+    p.add_argument("--preset", default="paper")
+    p.add_argument("overrides", nargs="*", metavar="key=value", help="TrainConfig overrides")
+    p.set_defaults(run=bench_cost)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m dhal_jax.bench", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="benchmark", required=True)
     add_env_parser(sub)
     add_train_parser(sub)
+    add_cost_parser(sub)
     return parser
 
 

@@ -369,7 +369,7 @@ def _apply_updates(network_params: dict, updates: dict) -> dict:
     return out
 
 
-def _minibatch_step(carry, mb_and_key, cfg: LearnerConfig, axis_name: Optional[str]):
+def minibatch_step(carry, mb_and_key, cfg: LearnerConfig, axis_name: Optional[str]):
     """One PPO step and one dynamics step from the same parameters (module docstring)."""
     params, opt_state, lr = carry
     mb, key = mb_and_key
@@ -429,7 +429,7 @@ def update(ls: LearnerState, batch: Transition, key: jax.Array, cfg: LearnerConf
         perm = jax.random.permutation(perm_key, m)
         mbs = jax.tree.map(lambda x: x[perm].reshape((cfg.num_minibatches, size) + x.shape[1:]), samples)
         keys = jax.random.split(step_key, cfg.num_minibatches)
-        return jax.lax.scan(lambda c, x: _minibatch_step(c, x, cfg, axis_name), carry, (mbs, keys))
+        return jax.lax.scan(lambda c, x: minibatch_step(c, x, cfg, axis_name), carry, (mbs, keys))
 
     carry = (ls.params, ls.opt_state, ls.lr)
     (params, opt_state, lr), metrics = jax.lax.scan(epoch, carry, jax.random.split(key, cfg.num_epochs))
@@ -439,4 +439,4 @@ def update(ls: LearnerState, batch: Transition, key: jax.Array, cfg: LearnerConf
 
 
 __all__ = ["LearnerConfig", "LearnerState", "Params", "Transition", "init_learner", "act", "values",
-           "update", "ppo_loss", "dynamics_loss", "predict_dynamics", "small_config"]
+           "minibatch_step", "update", "ppo_loss", "dynamics_loss", "predict_dynamics", "small_config"]

@@ -100,3 +100,15 @@ def test_a_second_ctrl_c_aborts():
     assert stop.requested
     with pytest.raises(KeyboardInterrupt):
         stop.handle()
+
+
+def test_bench_cost_counts_the_learner_arithmetic(capsys):
+    assert bench.main(["cost", "--preset", "toy"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    step = result["per_minibatch_step"]
+    assert 0 < step["dynamics_grad"]["gflop"] and 0 < step["ppo_grad"]["gflop"] <= step["step"]["gflop"]
+    per_iteration = result["per_iteration"]
+    assert per_iteration["update_gflop"] == pytest.approx(result["minibatch_steps"] * step["step"]["gflop"])
+    assert per_iteration["act_gflop"] > 0
+    assert bench.main(["cost", "--preset", "toy", "bogus=1"]) == 2
+
