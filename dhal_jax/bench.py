@@ -77,8 +77,8 @@ def bench_env(args) -> dict:
     from dhal_jax import train
     from dhal_jax.envs.config import EnvConfig
 
-    env_cfg = train.apply_overrides(EnvConfig(scene=args.scene), train.parse_overrides(args.overrides))
-    env = make("skateboard", **fields_dict(env_cfg))
+    overrides = train.parse_overrides(args.overrides)
+    env = make("skateboard", **fields_dict(train.apply_overrides(EnvConfig(scene=args.scene), overrides)))
     key = jax.random.PRNGKey(args.seed)
     results = []
     for n in args.envs:
@@ -96,7 +96,7 @@ def bench_env(args) -> dict:
             row.update(env_steps_per_s=n * args.steps / env_s, env_compile_s=env_compile)
         results.append(row)
     return {"benchmark": "env", "scene": args.scene, "steps": args.steps,
-            "overrides": dict(train.parse_overrides(args.overrides)),
+            "overrides": overrides,
             "decimation": env.config.decimation, "device": str(jax.devices()[0]),
             "backend": jax.default_backend(), "results": results}
 
@@ -170,7 +170,7 @@ def bench_cost(args) -> dict:
 
     cfg = train.build_config(args.preset, train.parse_overrides(args.overrides))
     spec, lcfg = train.make_env(cfg).obs_spec, cfg.learner
-    params = L.init_learner(jax.random.PRNGKey(0), spec, lcfg)
+    ls = L.init_learner(jax.random.PRNGKey(0), spec, lcfg)
     m = cfg.steps_per_iteration // lcfg.num_minibatches
     f32 = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.float32)
     obs = lambda n: {"actor": f32(n, spec.history, spec.frame), "critic": f32(n, spec.critic)}
@@ -178,12 +178,12 @@ def bench_cost(args) -> dict:
                      returns=f32(m, 3), advantage=f32(m), next_dynamics=f32(m, spec.dynamics + spec.contacts),
                      mode=jax.ShapeDtypeStruct((m,), jnp.int32))
     key = jax.random.PRNGKey(0)
-    ppo = _cost(lambda p, b: jax.grad(L.ppo_loss, has_aux=True)(p, b, lcfg), params.params, mb)
+    ppo = _cost(lambda p, b: jax.grad(L.ppo_loss, has_aux=True)(p, b, lcfg), ls.params, mb)
     dynamics = _cost(lambda p, b, k: jax.grad(L.dynamics_loss, has_aux=True)(
-        p, b.obs["actor"], b.next_dynamics, k, lcfg), params.params, mb, key)
-    step = _cost(lambda ls, b, k: L.minibatch_step((ls.params, ls.opt_state, ls.lr), (b, k), lcfg, None),
-                 params, mb, key)
-    act = _cost(lambda p, o, k: L.act(p, o, k, lcfg), params.params, obs(cfg.num_envs), key)
+        p, b.obs["actor"], b.next_dynamics, k, lcfg), ls.params, mb, key)
+    step = _cost(lambda s, b, k: L.minibatch_step((s.params, s.opt_state, s.lr), (b, k), lcfg, None),
+                 ls, mb, key)
+    act = _cost(lambda p, o, k: L.act(p, o, k, lcfg), ls.params, obs(cfg.num_envs), key)
     steps = lcfg.num_epochs * lcfg.num_minibatches
     return {"benchmark": "cost", "preset": cfg.preset, "num_envs": cfg.num_envs, "num_steps": cfg.num_steps,
             "minibatch": m, "minibatch_steps": steps, "backend": jax.default_backend(),

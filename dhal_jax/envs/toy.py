@@ -157,8 +157,7 @@ class ToyHybridEnv:
         """A fresh episode entered at a random step (as ``SkateboardEnv.start``)."""
         k_reset, k_step = jax.random.split(key)
         t = jax.random.randint(k_step, (), 0, self.config.episode_steps)
-        state = self._observe_reset(self._initial(k_reset, jnp.int32(0)).replace(t=t))
-        return state.replace(metrics=dict(state.metrics, episode_length=t.astype(jnp.float32)))
+        return self._observe_reset(self._initial(k_reset, jnp.int32(0)).replace(t=t))
 
     def _observe_reset(self, p: ToyPhys) -> State:
         key, k_noise = jax.random.split(p.key)
@@ -171,7 +170,7 @@ class ToyHybridEnv:
         reward = {g: zero for g in GROUPS}
         metrics = {f"{g}/{n}": zero for g in GROUPS for n in REWARD_WEIGHTS[g]}
         metrics.update(phase=self._phase(p), glide_indicator=zero, push_indicator=zero,
-                       nan_reset=zero, episode_length=zero)
+                       nan_reset=zero, episode_length=p.t.astype(jnp.float32))
         return State(pipeline_state=p, obs=obs, reward=reward, done=zero, metrics=metrics,
                      info={"truncation": zero, "terminal_critic": critic})
 
