@@ -21,7 +21,8 @@ and board-up cycle, more than 5 m travelled, no failure termination and no foot-
 detachment (the FL foot leaving its deck marker). ``summarize`` aggregates a scenario:
 success_rate, episodes, mean_distance, glide_feet_on_board_frac (share of glide-phase steps
 with >= 3 feet on the board), push_vel_tracking_error (mean |v_xy - command| in push phase,
-m/s), falls, mode_alignment (share of glide-phase steps in the dominant glide mode plus
+m/s), push_foot_off_board_frac (share of push-phase steps with FR or RR off the deck: how
+often it pushes), falls, mode_alignment (share of glide-phase steps in the dominant glide mode plus
 push-phase steps outside it; also per phase) and mean board cycles. Bad input prints one
 ``error: ...`` line and exits with status 2.
 """
@@ -150,6 +151,7 @@ def summarize(initial: dict, rec: dict) -> dict:
     glide = alive & (rec["glide_indicator"] > 0.5)
     push = alive & (rec["push_indicator"] > 0.5)
     feet_on = rec["foot_board_contact"].sum(-1) >= 3
+    pushing_foot_off = (rec["foot_board_contact"][..., RIGHT_FEET] < 0.5).any(-1)
     vel_err = np.linalg.norm(rec["base_linvel_body"][..., :2] - rec["command"][..., :2], axis=-1)
     mode = rec["mode"]
     num_modes = rec["mode_probs"].shape[-1]
@@ -162,6 +164,7 @@ def summarize(initial: dict, rec: dict) -> dict:
         "mean_distance": float(ep["distance"].mean()),
         "glide_feet_on_board_frac": _ratio((glide & feet_on).sum(), glide.sum()),
         "push_vel_tracking_error": float(vel_err[push].mean()) if push.any() else None,
+        "push_foot_off_board_frac": _ratio((push & pushing_foot_off).sum(), push.sum()),
         "falls": int(ep["failed"].sum()),
         "detachments": int(ep["detached"].sum()),
         "mean_board_cycles": float(ep["cycles"].mean()),

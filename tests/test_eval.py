@@ -48,6 +48,7 @@ def test_ideal_episode_succeeds():
     np.testing.assert_allclose(s["mean_distance"], 6.0 * 199 / 200, rtol=1e-5)   # last step is the reset
     assert s["glide_feet_on_board_frac"] == 1.0
     np.testing.assert_allclose(s["push_vel_tracking_error"], 0.3, rtol=1e-5)
+    assert s["push_foot_off_board_frac"] == 1.0
     assert s["mode_alignment"] == 1.0 and s["dominant_glide_mode"] == 2
 
 
@@ -57,6 +58,7 @@ def test_each_success_condition_is_required():
     initial, rec = _records()
     rec["foot_board_contact"][0, :, [0, 2]] = 1.0                      # never leaves the board
     assert ev.episode_metrics(initial, rec)["cycles"][0] == 0
+    assert ev.summarize(initial, rec)["push_foot_off_board_frac"] == 0.0
     assert ev.summarize(initial, rec)["success_rate"] == 0.0
     initial, rec = _records()
     rec["foot_board_contact"][0, 120, 1] = 0.0                         # FL off its marker
