@@ -52,7 +52,7 @@ def test_term_names_and_weights_match_the_appendix():
         "glide/feet_on_board": 0.3, "glide/contact_num": 0.3, "glide/feet_distance": 1.8,
         "glide/joint_pos": 1.2, "glide/hip_pos": 1.2,
         "push/lin_vel": 1.6, "push/ang_vel": 0.8, "push/hip_pos": 0.6, "push/orientation": -2.0,
-        "push/feet_ground": 0.0,   # our experiment switch, off by default (not in the table)
+        "push/feet_ground": 0.0, "push/stance": 0.0,   # our experiment switches, off by default (not in the table)
         "sim2real/wheel_contact": 0.8, "sim2real/board_height": 1.0, "sim2real/joint_acc": -2.5e-7,
         "sim2real/collisions": -1.0, "sim2real/action_rate": -0.22, "sim2real/delta_torques": -1.0e-7,
         "sim2real/torques": -1.0e-5, "sim2real/lin_vel_z": -0.1, "sim2real/ang_vel_xy": -0.01,
@@ -219,3 +219,19 @@ def test_push_feet_ground(on_board, ground, expected):
     assert float(t["push/feet_ground"]) == pytest.approx(0.5 * expected * PUSH * DT)
     _, t0 = rewards(glide_frame(), contacts=_flags(on_board, ground))
     assert t0["push/feet_ground"] == 0.0                 # weight 0 by default (paper table)
+
+
+@pytest.mark.parametrize("on_board,ground,expected", [
+    ((0, 1, 0, 1), (1, 0, 1, 0), 1.0),    # push stance: FR and RR on the ground
+    ((1, 1, 0, 1), (0, 0, 1, 0), 0.0),    # RR alone kicking, FR on the deck
+    ((0, 1, 1, 1), (1, 0, 0, 0), 0.0),    # FR alone
+    ((0, 1, 0, 1), (1, 0, 0, 0), 0.0),    # both off the deck, RR in the air
+])
+def test_push_stance(on_board, ground, expected):
+    """The optional stance term pays only while both right feet are on the ground."""
+    weights = dataclasses.replace(W, push_stance=0.7)
+    _, t = compute_rewards(glide_frame(), glide_frame(), ZERO_ACTION, ZERO_ACTION,
+                           _flags(on_board, ground), PHASE, COMMAND, EnvConfig(), weights, DT)
+    assert float(t["push/stance"]) == pytest.approx(0.7 * expected * PUSH * DT)
+    _, t0 = rewards(glide_frame(), contacts=_flags(on_board, ground))
+    assert t0["push/stance"] == 0.0                      # weight 0 by default

@@ -28,6 +28,7 @@ class RewardWeights:
     push_hip_pos: float = 0.6
     orientation: float = -2.0
     push_feet_ground: float = 0.0   # not in the paper's table (module docstring)
+    push_stance: float = 0.0        # not in the paper's table: both FR and RR on the ground
     # sim2real critic
     wheel_contact: float = 0.8
     board_height: float = 1.0

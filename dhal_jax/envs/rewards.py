@@ -21,7 +21,10 @@ One term beyond the appendix table, off by default (weight 0): ``push/feet_groun
 the pushing feet (FR, RR) that touch the ground off the deck during the push phase, the
 push-phase mirror of contact_num (the paper describes the pushing critic as "focused on
 sparse contact-related rewards during the pushing phase", but its weight table lists none).
-It is an experiment switch (``env.rewards.push_feet_ground``) for docs/training.md.
+It is an experiment switch (``env.rewards.push_feet_ground``) for docs/training.md, as is
+``push/stance`` (``env.rewards.push_stance``, weight 0): 1 while *both* pushing feet are on
+the ground off the deck - the paper's pushing stance ("both of the robot's right legs fully in
+contact with the ground", Sec. V-B) - the push-phase mirror of contact_num's all-four bonus.
 """
 
 import jax.numpy as jnp
@@ -55,6 +58,7 @@ TERM_WEIGHTS = {
     "push/hip_pos": "push_hip_pos",
     "push/orientation": "orientation",
     "push/feet_ground": "push_feet_ground",
+    "push/stance": "push_stance",
     "sim2real/wheel_contact": "wheel_contact",
     "sim2real/board_height": "board_height",
     "sim2real/joint_acc": "joint_acc",
@@ -95,10 +99,15 @@ def glide_expressions(sim, contacts):
     }
 
 
+def _pushing_feet_down(contacts):
+    """Per pushing foot (FR, RR): 1 if on the ground and off the deck."""
+    idx = jnp.asarray(PUSH_FEET_IDX)
+    return contacts.ground[idx] * (1.0 - contacts.on_board[idx])
+
+
 def pushing_feet_on_ground(contacts):
     """Number of pushing feet (FR, RR) on the ground and off the deck."""
-    idx = jnp.asarray(PUSH_FEET_IDX)
-    return jnp.sum(contacts.ground[idx] * (1.0 - contacts.on_board[idx]))
+    return jnp.sum(_pushing_feet_down(contacts))
 
 
 def push_expressions(sim, command, contacts):
@@ -107,6 +116,7 @@ def push_expressions(sim, command, contacts):
     gravity = projected_gravity(sim.base_quat)
     return {
         "push/feet_ground": pushing_feet_on_ground(contacts),
+        "push/stance": jnp.min(_pushing_feet_down(contacts)),
         "push/lin_vel": jnp.exp(-((command[0] - v_body[0]) ** 2) / LIN_VEL_SIGMA),
         "push/ang_vel": jnp.exp(-((command[2] - sim.base_angvel[2]) ** 2) / YAW_SIGMA),
         "push/hip_pos": jnp.exp(-_hip_error(sim.q, jnp.asarray(robot.DEFAULT_POSE))),
