@@ -512,9 +512,10 @@ def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=None, stop=None)
     ckpt = Checkpointer(run_dir / "checkpoints", keep=cfg.keep_checkpoints, create=not resume)
     try:
         if resume:
-            ts, meta = ckpt.restore(trainer.abstract_state())
+            fresh = None if ckpt.read_meta().get("env_state_saved", True) else ".env_state"
+            ts, meta = ckpt.restore(trainer.abstract_state(), fresh_prefix=fresh)
             check_matches(cfg, meta["config"])
-            if not meta.get("env_state_saved", True):
+            if fresh:
                 ts = trainer.with_fresh_envs(ts)
         (run_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2) + "\n")
         logger = MetricsLogger(run_dir, start_iteration=int(ts.iteration),

@@ -6,8 +6,10 @@ import json
 import shutil
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
+from flax import struct
 
 from dhal_jax import learner, train
 from dhal_jax.config_utils import fields_dict, to_dict
@@ -158,6 +160,39 @@ def test_checkpoint_without_env_state_resumes_from_fresh_envs(tmp_path):
     diff = jax.tree.leaves(jax.tree.map(lambda a, b: float(np.abs(np.asarray(a) - np.asarray(b)).max()),
                                         first.learner.params.network, fresh.learner.params.network))
     assert max(diff) > 0
+
+
+@struct.dataclass
+class _State:
+    learner: dict
+    env_state: dict
+
+
+def _abstract(tree):
+    return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), tree)
+
+
+def test_fresh_prefix_restores_around_a_changed_env_state(tmp_path):
+    """A checkpoint without env state resumes after the env's fields changed (e.g. a new
+    reward metric): env leaves come back as zeros, the rest exactly; a strict restore, or a
+    changed leaf outside the prefix, is a one-line error."""
+    saved = _State(learner={"w": jnp.arange(6.0).reshape(2, 3), "n": jnp.int32(7)},
+                   env_state={"a": jnp.zeros(4)})
+    ckpt = Checkpointer(tmp_path / "c")
+    try:
+        ckpt.save(1, saved, saved.learner, {"config": {}})
+        changed = _State(learner=saved.learner, env_state={"a": jnp.zeros(4), "b": jnp.ones((4, 2))})
+        with pytest.raises(CheckpointError, match="it has 3 state arrays, the config makes 4"):
+            ckpt.restore(_abstract(changed))
+        out, meta = ckpt.restore(_abstract(changed), fresh_prefix=".env_state")
+        assert meta["step"] == 1
+        assert_trees_equal(out.learner, saved.learner)
+        assert out.env_state["b"].shape == (4, 2) and not np.asarray(out.env_state["b"]).any()
+        bad = _State(learner={"w": jnp.zeros((3, 2)), "n": jnp.int32(0)}, env_state=changed.env_state)
+        with pytest.raises(CheckpointError, match=r"\.learner\['w'\] is float32\[2, 3\] in the checkpoint"):
+            ckpt.restore(_abstract(bad), fresh_prefix=".env_state")
+    finally:
+        ckpt.close()
 
 
 def test_config_from_an_older_version_matches():

@@ -116,25 +116,38 @@ class Checkpointer:
                 raise CheckpointError(f"cannot read checkpoint {self.directory / str(step)}: "
                                       f"{_first_line(e)}") from None
 
-    def restore(self, abstract_state, step=None):
+    def restore(self, abstract_state, step=None, fresh_prefix=None):
         """Restore into the shapes/dtypes/shardings of ``abstract_state`` (ShapeDtypeStructs).
 
-        Returns ``(train_state, meta)``; raises ``CheckpointError`` on a layout mismatch.
+        ``fresh_prefix`` (a leaf path prefix such as ``".env_state"``): leaves under it are
+        not read and come back as zeros, and need not match the checkpoint - for a part the
+        caller rebuilds anyway (an env batch saved as zeros, whose fields may have changed
+        since, e.g. a new reward metric). Returns ``(train_state, meta)``; raises
+        ``CheckpointError`` on a layout mismatch of the leaves that are read.
         """
         step = self._step_or_latest(step)
         meta = self.read_meta(step)
-        check_layout(meta.get("layout", []), layout(abstract_state))
+        saved, wanted = meta.get("layout", []), layout(abstract_state)
+        read = [fresh_prefix is None or not w[0].startswith(fresh_prefix) for w in wanted]
+        if fresh_prefix is None:
+            check_layout(saved, wanted)
+        else:
+            check_layout([x for x in saved if not x[0].startswith(fresh_prefix)],
+                         [w for w, r in zip(wanted, read) if r])
+        index = {entry[0]: i for i, entry in enumerate(saved)}
         leaves, treedef = jax.tree.flatten(abstract_state)
-        target = {_leaf_name(i): x for i, x in enumerate(leaves) if _size(x) > 0}
+        target = {_leaf_name(index[w[0]]): x for w, x, r in zip(wanted, leaves, read) if r and _size(x) > 0}
         with _quiet_orbax():
             try:
+                if fresh_prefix is not None:    # orbax restores whole trees: read all, keep some
+                    target = dict(self._local_target(step, "train_state"), **target)
                 restored = self._manager.restore(step, args=ocp.args.Composite(
                     train_state=ocp.args.StandardRestore(target))).train_state
             except Exception as e:
                 raise CheckpointError(f"cannot read checkpoint {self.directory / str(step)}: "
                                       f"{_first_line(e)}") from None
-        out = [restored[_leaf_name(i)] if _size(x) > 0 else _empty_like(x)
-               for i, x in enumerate(leaves)]
+        out = [restored[_leaf_name(index[w[0]])] if r and _size(x) > 0 else _empty_like(x)
+               for w, x, r in zip(wanted, leaves, read)]
         return jax.tree.unflatten(treedef, out), meta
 
     def _local_target(self, step: int, item: str):
