@@ -278,7 +278,8 @@ def run_cli(argv, arg_parser, evaluate_fn) -> int:
             results[s] = evaluate_fn(policy.params, policy.learner_config, policy.env_config, s,
                                      args.episodes, args.seed, args.seconds, args.cycle_period, command)
             print(f"{s}: {args.episodes} episodes in {time.perf_counter() - start:.0f} s, "
-                  f"success {results[s]['success_rate']:.2f}", file=sys.stderr, flush=True)
+                  f"success {results[s]['success_rate']:.2f}, mean distance {results[s]['mean_distance']:.1f} m",
+                  file=sys.stderr, flush=True)
     except cli_errors() as err:
         return print_error(err)
     write_json(results, args.out)
