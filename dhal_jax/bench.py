@@ -174,8 +174,8 @@ def bench_cost(args) -> dict:
     m = cfg.steps_per_iteration // lcfg.num_minibatches
     f32 = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.float32)
     obs = lambda n: {"actor": f32(n, spec.history, spec.frame), "critic": f32(n, spec.critic)}
-    mb = L.Minibatch(obs=obs(m), action=f32(m, spec.action), log_prob=f32(m), value=f32(m, 3),
-                     returns=f32(m, 3), advantage=f32(m), next_dynamics=f32(m, spec.dynamics + spec.contacts),
+    mb = L.Minibatch(obs=obs(m), action=f32(m, spec.action), log_prob=f32(m), value=f32(m, lcfg.num_critics),
+                     returns=f32(m, lcfg.num_critics), advantage=f32(m), next_dynamics=f32(m, spec.dynamics + spec.contacts),
                      mode=jax.ShapeDtypeStruct((m,), jnp.int32))
     key = jax.random.PRNGKey(0)
     ppo = _cost(lambda p, b: jax.grad(L.ppo_loss, has_aux=True)(p, b, lcfg), ls.params, mb)

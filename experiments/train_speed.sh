@@ -21,13 +21,12 @@ variant() {  # NAME -> env-var prefix and TrainConfig overrides of that variant
     *) echo "unknown variant $1 (base, wide, wide_bf16, bf16, wide_dt10)" >&2; return 2 ;;
   esac
 }
-for name in "${@:-base wide wide_bf16}"; do
-  for n in $name; do
-    spec=$(variant "$n") || exit 2
-    envs=(); args=()
-    for w in $spec; do case "$w" in JAX_*) envs+=("$w") ;; *) args+=("$w") ;; esac; done
-    env "${envs[@]}" python3 -m dhal_jax.bench train --preset paper --iterations 5 "${args[@]}" \
-      >"$OUT/train_$n.json" || { echo "$n failed" >&2; continue; }
-    python3 -c "import json,sys; r=json.load(open(sys.argv[1])); print(sys.argv[2], 'iteration_s', round(r['iteration_s'],3), 'rollout_s', round(r['rollout_s'],3), 'learner_share', round(r['learner_share'],2), 'compile_s', round(r['compile_s']))" "$OUT/train_$n.json" "$n"
-  done
+[ $# -gt 0 ] || set -- base wide wide_bf16
+for n in "$@"; do
+  spec=$(variant "$n") || exit 2
+  envs=(); args=()
+  for w in $spec; do case "$w" in JAX_*) envs+=("$w") ;; *) args+=("$w") ;; esac; done
+  env "${envs[@]}" python3 -m dhal_jax.bench train --preset paper --iterations 5 "${args[@]}" \
+    >"$OUT/train_$n.json" || { echo "$n failed" >&2; continue; }
+  python3 -c "import json,sys; r=json.load(open(sys.argv[1])); print(sys.argv[2], 'iteration_s', round(r['iteration_s'],3), 'rollout_s', round(r['rollout_s'],3), 'learner_share', round(r['learner_share'],2), 'compile_s', round(r['compile_s']))" "$OUT/train_$n.json" "$n"
 done

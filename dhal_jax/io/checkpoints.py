@@ -128,12 +128,9 @@ class Checkpointer:
         step = self._step_or_latest(step)
         meta = self.read_meta(step)
         saved, wanted = meta.get("layout", []), layout(abstract_state)
-        read = [fresh_prefix is None or not w[0].startswith(fresh_prefix) for w in wanted]
-        if fresh_prefix is None:
-            check_layout(saved, wanted)
-        else:
-            check_layout([x for x in saved if not x[0].startswith(fresh_prefix)],
-                         [w for w, r in zip(wanted, read) if r])
+        is_read = lambda entry: fresh_prefix is None or not entry[0].startswith(fresh_prefix)
+        check_layout([x for x in saved if is_read(x)], [w for w in wanted if is_read(w)])
+        read = [is_read(w) for w in wanted]
         index = {entry[0]: i for i, entry in enumerate(saved)}
         leaves, treedef = jax.tree.flatten(abstract_state)
         target = {_leaf_name(index[w[0]]): x for w, x, r in zip(wanted, leaves, read) if r and _size(x) > 0}
