@@ -203,3 +203,20 @@ def test_sim2sim_agrees_with_mjx_eval(policy, tmp_path, capsys):
                          "--seconds", "0.2"]) == 0
     assert "ceramic" in json.loads(capsys.readouterr().out)
     assert sim2sim.main(["--checkpoint", str(run), "--scenario", "moon"]) == 2
+
+
+def test_eval_table_rows_and_bad_input(tmp_path, capsys):
+    from dhal_jax.experiments import eval_table
+    summary = dict(success_rate=0.5, episodes=2, mean_distance=6.25, falls=1, mode_alignment_glide=0.9,
+                   mode_alignment_push=None)
+    t4, t25 = tmp_path / "t4.json", tmp_path / "t25.json"
+    t4.write_text(json.dumps({"ceramic": summary, "slope": {**summary, "success_rate": 0.0}}))
+    t25.write_text(json.dumps({"ceramic": {**summary, "success_rate": 0.25}}))
+    assert eval_table.main([str(t4), str(t25)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 4 and lines[0].count("|") == len(eval_table.COLUMNS) + 5
+    assert lines[2].startswith("| ceramic | 100 % | 50 % | 25 % | 6.25 | - |")
+    assert lines[3].startswith("| slope | 80 % | 0 % | - |")
+    (tmp_path / "bad.json").write_text("[1, 2]")
+    assert eval_table.main([str(tmp_path / "bad.json")]) == 2
+    assert capsys.readouterr().err.startswith("error: ") and eval_table.main([str(tmp_path / "x.json")]) == 2

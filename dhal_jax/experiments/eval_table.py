@@ -1,0 +1,84 @@
+"""Markdown table of ``dhal_jax.eval`` results beside the paper's Table III (docs/training.md).
+
+    python -m dhal_jax.experiments.eval_table RESULT_T4.json [RESULT_T2.5.json]
+
+One row per scenario of the first file: the paper's real-robot success rate (Table III,
+"Ours"), success at the first file's cycle period and, when given, at the second's, then the
+first file's metrics (``dhal_jax.eval.summarize``). Bad input prints one ``error: ...`` line
+and exits with status 2.
+"""
+
+import json
+import sys
+from pathlib import Path
+
+from dhal_jax.config_utils import ConfigError, check
+from dhal_jax.eval import SCENARIOS, OneLineParser, print_error
+
+#: Table III, "Ours" (real robot, success rate).
+PAPER_SUCCESS = dict(zip(SCENARIOS, (1.0, 1.0, 1.0, 0.8, 1.0, 0.6)))
+
+#: (header, summary key, format) of the metric columns.
+COLUMNS = (
+    ("mean distance (m)", "mean_distance", "{:.2f}"),
+    ("push vel. error (m/s)", "push_vel_tracking_error", "{:.2f}"),
+    ("push steps, a right foot off the deck", "push_foot_off_board_frac", "{:.0%}"),
+    ("glide steps >= 3 feet on deck", "glide_feet_on_board_frac", "{:.1%}"),
+    ("falls", "falls", "{}"),
+    ("board cycles", "mean_board_cycles", "{:.2f}"),
+    ("glide steps in glide mode", "mode_alignment_glide", "{:.1%}"),
+    ("push steps outside it", "mode_alignment_push", "{:.1%}"),
+)
+
+
+def load_results(path) -> dict:
+    """An eval JSON ({scenario: summary}); ConfigError naming a missing or bad file."""
+    path = Path(path)
+    check(path.is_file(), f"no eval result at {path}")
+    try:
+        results = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{path} is not an eval JSON: {err}") from None
+    check(isinstance(results, dict) and results and all(
+        s in SCENARIOS and isinstance(v, dict) and "success_rate" in v for s, v in results.items()),
+        f"{path} is not an eval JSON (expected {{scenario: summary}} with scenarios from "
+        f"{', '.join(SCENARIOS)})")
+    return results
+
+
+def _cell(fmt: str, value) -> str:
+    return "-" if value is None else fmt.format(value).replace("%", " %")
+
+
+def markdown_table(main: dict, other: dict | None = None, labels=("T=4 s", "T=2.5 s")) -> str:
+    """The table as markdown lines (scenarios in ``SCENARIOS`` order)."""
+    head = ["scenario", "paper (real robot)", f"success {labels[0]}"]
+    head += [f"success {labels[1]}"] if other is not None else []
+    head += [c[0] for c in COLUMNS]
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for scenario in (s for s in SCENARIOS if s in main):
+        r = main[scenario]
+        row = [scenario, _cell("{:.0%}", PAPER_SUCCESS[scenario]), _cell("{:.0%}", r["success_rate"])]
+        if other is not None:
+            row.append(_cell("{:.0%}", other.get(scenario, {}).get("success_rate")))
+        row += [_cell(fmt, r.get(key)) for _, key, fmt in COLUMNS]
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = OneLineParser(prog="python -m dhal_jax.experiments.eval_table", description=__doc__.split("\n")[0])
+    p.add_argument("results", nargs="+", help="eval JSON at the training cycle period [, at another]")
+    args = p.parse_args(argv)
+    try:
+        check(len(args.results) <= 2, f"give one or two eval JSON files, got {len(args.results)}")
+        main_results = load_results(args.results[0])
+        other = load_results(args.results[1]) if len(args.results) == 2 else None
+    except ConfigError as err:
+        return print_error(err)
+    print(markdown_table(main_results, other))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
