@@ -23,7 +23,9 @@ success_rate, episodes, mean_distance, glide_feet_on_board_frac (share of glide-
 with >= 3 feet on the board), push_vel_tracking_error (mean |v_xy - command| in push phase,
 m/s), push_foot_off_board_frac (share of push-phase steps with FR or RR off the deck: how
 often it pushes), falls, mode_alignment (share of glide-phase steps in the dominant glide mode plus
-push-phase steps outside it; also per phase) and mean board cycles. Bad input prints one
+push-phase steps outside it; also per phase), glide_mode_by_support (share of steps in the
+dominant glide mode per support state of the right feet, ``support_states``) and mean board
+cycles. Bad input prints one
 ``error: ...`` line and exits with status 2.
 """
 
@@ -144,6 +146,16 @@ def _ratio(num, den) -> float | None:
     return float(num) / float(den) if den else None
 
 
+def support_states(rec: dict) -> dict:
+    """Masks (N, T) of how the pushing feet are supported, whatever the phase: ``deck`` (all
+    four feet on it), ``ground`` (FR or RR on the ground) and ``air`` (the rest: a right foot
+    lifted off the deck, touching nothing). The automaton's modes are dynamics regimes, so
+    this says which contact states share the glide mode."""
+    deck = rec["foot_board_contact"].sum(-1) >= 4
+    ground = (rec["foot_ground_contact"][..., RIGHT_FEET] > 0.5).any(-1)
+    return {"deck": deck, "ground": ground & ~deck, "air": ~deck & ~ground}
+
+
 def summarize(initial: dict, rec: dict) -> dict:
     """Scenario summary (module docstring) of a rollout with one episode per env."""
     ep = episode_metrics(initial, rec)
@@ -158,6 +170,7 @@ def summarize(initial: dict, rec: dict) -> dict:
     dominant = int(np.argmax(np.bincount(mode[glide], minlength=num_modes))) if glide.any() else None
     in_glide = (mode == dominant) if dominant is not None else np.zeros_like(glide)
     glide_hits, push_hits = (glide & in_glide).sum(), (push & ~in_glide).sum()
+    support = support_states(rec)
     return {
         "success_rate": float(ep["success"].mean()),
         "episodes": int(len(ep["success"])),
@@ -172,6 +185,8 @@ def summarize(initial: dict, rec: dict) -> dict:
         "mode_alignment_glide": _ratio(glide_hits, glide.sum()),
         "mode_alignment_push": _ratio(push_hits, push.sum()),
         "dominant_glide_mode": dominant,
+        "glide_mode_by_support": {k: _ratio((alive & m & in_glide).sum(), (alive & m).sum())
+                                  for k, m in support.items()},
         "mean_episode_s": float(ep["alive_steps"].mean() * rec["time"][0, 0]),  # time[0] = dt
     }
 

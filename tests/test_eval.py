@@ -33,7 +33,11 @@ def _records(length=200, distance=6.0, dt=0.05):
     vel[push, 0] += 0.3
     done = np.zeros(length, np.float32)
     done[-1] = 1.0
+    ground = 1.0 - board
+    ground[:, [1, 3]] = 0.0
+    ground[push & (t % 50 < 10)] = 0.0      # the first 10 steps of a push: right feet in the air
     rec = {"done": done, "truncation": done.copy(), "base_pos": pos, "foot_board_contact": board,
+           "foot_ground_contact": ground,
            "glide_indicator": (~push).astype(np.float32), "push_indicator": push.astype(np.float32),
            "base_linvel_body": vel, "command": command, "mode": np.where(push, 0, 2),
            "mode_probs": np.full((length, 3), 1 / 3, np.float32), "time": (t + 1) * dt}
@@ -50,6 +54,7 @@ def test_ideal_episode_succeeds():
     np.testing.assert_allclose(s["push_vel_tracking_error"], 0.3, rtol=1e-5)
     assert s["push_foot_off_board_frac"] == 1.0
     assert s["mode_alignment"] == 1.0 and s["dominant_glide_mode"] == 2
+    assert s["glide_mode_by_support"] == {"deck": 1.0, "ground": 0.0, "air": 0.0}
 
 
 def test_each_success_condition_is_required():
@@ -78,6 +83,7 @@ def test_mode_alignment_counts_push_steps_in_the_glide_mode_as_wrong():
     s = ev.summarize(initial, rec)
     assert s["mode_alignment_glide"] == 1.0 and s["mode_alignment_push"] == 0.0
     assert s["mode_alignment"] == pytest.approx(100 / 199)                # the done step is not counted
+    assert s["glide_mode_by_support"] == {"deck": 1.0, "ground": 1.0, "air": 1.0}
 
 
 def test_short_flicker_is_not_a_cycle():
