@@ -184,6 +184,7 @@ def run_episode(world: CWorld, params, learner_config, key, num_steps: int) -> d
             "push_indicator": float(phase.push), "mode": int(info["mode"]),
             "mode_probs": np.asarray(info["mode_probs"]),
             "foot_board_contact": np.asarray(contacts.on_board),
+            "foot_ground_contact": np.asarray(contacts.ground),
             "done": float(failed or timeout), "truncation": float(timeout and not failed)})
         if failed:
             break
