@@ -226,3 +226,5 @@ def test_eval_table_rows_and_bad_input(tmp_path, capsys):
     (tmp_path / "bad.json").write_text("[1, 2]")
     assert eval_table.main([str(tmp_path / "bad.json")]) == 2
     assert capsys.readouterr().err.startswith("error: ") and eval_table.main([str(tmp_path / "x.json")]) == 2
+    assert eval_table.main([str(t4), "--labels", "one"]) == 2 and eval_table.main(["--bogus"]) == 2
+    assert all(line.startswith("error: ") for line in capsys.readouterr().err.splitlines())

@@ -1,6 +1,6 @@
 """Markdown table of ``dhal_jax.eval`` results beside the paper's Table III (docs/training.md).
 
-    python -m dhal_jax.experiments.eval_table RESULT_T4.json [RESULT_T2.5.json]
+    python -m dhal_jax.experiments.eval_table RESULT_T4.json [RESULT_T2.5.json] [--labels "T=4 s,T=2.5 s"]
 
 One row per scenario of the first file: the paper's real-robot success rate (Table III,
 "Ours"), success at the first file's cycle period and, when given, at the second's, then the
@@ -50,14 +50,15 @@ def _cell(fmt: str, value) -> str:
     return "-" if value is None else fmt.format(value).replace("%", " %")
 
 
-def markdown_table(main: dict, other: dict | None = None, labels=("T=4 s", "T=2.5 s")) -> str:
-    """The table as markdown lines (scenarios in ``SCENARIOS`` order)."""
+def markdown_table(results: dict, other: dict | None = None, labels=("T=4 s", "T=2.5 s")) -> str:
+    """The table as markdown lines (scenarios in ``SCENARIOS`` order); ``labels`` name the
+    cycle periods of ``results`` and ``other`` in the success headers."""
     head = ["scenario", "paper (real robot)", f"success {labels[0]}"]
     head += [f"success {labels[1]}"] if other is not None else []
     head += [c[0] for c in COLUMNS]
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
-    for scenario in (s for s in SCENARIOS if s in main):
-        r = main[scenario]
+    for scenario in (s for s in SCENARIOS if s in results):
+        r = results[scenario]
         row = [scenario, _cell("{:.0%}", PAPER_SUCCESS[scenario]), _cell("{:.0%}", r["success_rate"])]
         if other is not None:
             row.append(_cell("{:.0%}", other.get(scenario, {}).get("success_rate")))
@@ -69,14 +70,17 @@ def markdown_table(main: dict, other: dict | None = None, labels=("T=4 s", "T=2.
 def main(argv=None) -> int:
     p = OneLineParser(prog="python -m dhal_jax.experiments.eval_table", description=__doc__.split("\n")[0])
     p.add_argument("results", nargs="+", help="eval JSON at the training cycle period [, at another]")
-    args = p.parse_args(argv)
+    p.add_argument("--labels", default="T=4 s,T=2.5 s", help="the two files' cycle periods, for the headers")
     try:
+        args = p.parse_args(argv)
         check(len(args.results) <= 2, f"give one or two eval JSON files, got {len(args.results)}")
-        main_results = load_results(args.results[0])
+        labels = tuple(args.labels.split(","))
+        check(len(labels) == 2, f"--labels must be two names separated by a comma, got {args.labels!r}")
+        results = load_results(args.results[0])
         other = load_results(args.results[1]) if len(args.results) == 2 else None
     except ConfigError as err:
         return print_error(err)
-    print(markdown_table(main_results, other))
+    print(markdown_table(results, other, labels))
     return 0
 
 
