@@ -25,8 +25,7 @@ m/s), push_foot_off_board_frac (share of push-phase steps with FR or RR off the 
 often it pushes), falls, mode_alignment (share of glide-phase steps in the dominant glide mode plus
 push-phase steps outside it; also per phase), glide_mode_by_support (share of steps in the
 dominant glide mode per support state of the right feet, ``support_states``) and mean board
-cycles. Bad input prints one
-``error: ...`` line and exits with status 2.
+cycles. Bad input prints one ``error: ...`` line and exits with status 2.
 """
 
 import argparse
@@ -148,8 +147,8 @@ def _ratio(num, den) -> float | None:
 
 def support_states(rec: dict) -> dict:
     """Masks (N, T) of how the pushing feet are supported, whatever the phase: ``deck`` (all
-    four feet on it), ``ground`` (FR or RR on the ground) and ``air`` (the rest: a right foot
-    lifted off the deck, touching nothing). The automaton's modes are dynamics regimes, so
+    four feet on it), ``ground`` (FR or RR on the ground) and ``air`` (the rest: a foot off
+    the deck, no right foot on the ground). The automaton's modes are dynamics regimes, so
     this says which contact states share the glide mode."""
     deck = rec["foot_board_contact"].sum(-1) >= 4
     ground = (rec["foot_ground_contact"][..., RIGHT_FEET] > 0.5).any(-1)
@@ -170,7 +169,6 @@ def summarize(initial: dict, rec: dict) -> dict:
     dominant = int(np.argmax(np.bincount(mode[glide], minlength=num_modes))) if glide.any() else None
     in_glide = (mode == dominant) if dominant is not None else np.zeros_like(glide)
     glide_hits, push_hits = (glide & in_glide).sum(), (push & ~in_glide).sum()
-    support = support_states(rec)
     return {
         "success_rate": float(ep["success"].mean()),
         "episodes": int(len(ep["success"])),
@@ -186,7 +184,7 @@ def summarize(initial: dict, rec: dict) -> dict:
         "mode_alignment_push": _ratio(push_hits, push.sum()),
         "dominant_glide_mode": dominant,
         "glide_mode_by_support": {k: _ratio((alive & m & in_glide).sum(), (alive & m).sum())
-                                  for k, m in support.items()},
+                                  for k, m in support_states(rec).items()},
         "mean_episode_s": float(ep["alive_steps"].mean() * rec["time"][0, 0]),  # time[0] = dt
     }
 
