@@ -8,7 +8,8 @@
 # iteration as 8192 envs x 12 steps with 4 line-search iterations (docs/benchmarks.md, physics
 # sweep); `wide_bf16` adds bfloat16 matmuls in the learner and the policy
 # (JAX_DEFAULT_MATMUL_PRECISION, a process-wide JAX setting); `wide_dt10` halves the physics
-# substeps (sim_dt 0.01 x 2 at the same 50 Hz control: a coarser world, a candidate only).
+# substeps (sim_dt 0.01 x 2 at the same 50 Hz control: a coarser world, a candidate only);
+# `wide_dt10_bf16` is both.
 set -u
 [ -n "${PYTHONPATH:-}" ] || { . experiments/device_setup.sh || exit 1; }
 variant() {  # NAME -> env-var prefix and TrainConfig overrides of that variant
@@ -18,7 +19,8 @@ variant() {  # NAME -> env-var prefix and TrainConfig overrides of that variant
     wide_bf16) echo "JAX_DEFAULT_MATMUL_PRECISION=bfloat16 num_envs=8192 num_steps=12 env.solver_ls_iterations=4" ;;
     bf16)      echo "JAX_DEFAULT_MATMUL_PRECISION=bfloat16" ;;
     wide_dt10) echo "num_envs=8192 num_steps=12 env.solver_ls_iterations=4 env.sim_dt=0.01 env.decimation=2" ;;
-    *) echo "unknown variant $1 (base, wide, wide_bf16, bf16, wide_dt10)" >&2; return 2 ;;
+    wide_dt10_bf16) echo "JAX_DEFAULT_MATMUL_PRECISION=bfloat16 $(variant wide_dt10)" ;;
+    *) echo "unknown variant $1 (base, wide, wide_bf16, bf16, wide_dt10, wide_dt10_bf16)" >&2; return 2 ;;
   esac
 }
 [ $# -gt 0 ] || set -- base wide wide_bf16
