@@ -116,8 +116,8 @@ def bench_train(args) -> dict:
     """End-to-end training rate of a preset, and its rollout-only env-step rate in the same run."""
     from dhal_jax import parallel, train
 
-    cfg = train.build_config(args.preset, train.parse_overrides(args.overrides),
-                             devices=parallel.resolve_devices(args.devices))
+    overrides = train.parse_overrides(args.overrides)
+    cfg = train.build_config(args.preset, overrides, devices=parallel.resolve_devices(args.devices))
     trainer = train.Trainer(cfg)        # fresh: its compile time is part of the result
     ts = trainer.init_state(cfg.seed)
     rollout_compile = trainer.compile_rollout(ts)
@@ -134,7 +134,7 @@ def bench_train(args) -> dict:
     memory = None if stats is None else {k: stats[k] for k in ("bytes_in_use", "peak_bytes_in_use",
                                                                 "bytes_limit") if k in stats}
     steps = cfg.steps_per_iteration
-    return {"benchmark": "train", "preset": cfg.preset, "env": cfg.env_name,
+    return {"benchmark": "train", "preset": cfg.preset, "overrides": overrides, "env": cfg.env_name,
             "num_envs": cfg.num_envs, "num_steps": cfg.num_steps, "devices": cfg.devices,
             "iterations": args.iterations, "device": str(jax.devices()[0]),
             "backend": jax.default_backend(),

@@ -42,6 +42,8 @@ POLICIES = ("beta", "gaussian")
 CRITICS = ("multi", "single", "single_transfer")
 ACTOR_INPUTS = ("dhal", "privileged")
 LR_SCHEDULES = ("adaptive", "fixed")
+#: Compute dtypes of the networks (``compute_dtype``): float32, or bfloat16 mixed precision.
+COMPUTE_DTYPES = ("float32", "bfloat16")
 #: Parameter groups each optimiser updates (top-level keys of the network params).
 PPO_GROUPS = ("actor", "critics", "encoders")
 DYNAMICS_GROUPS = ("selector", "encoders", "decoders")
@@ -91,6 +93,8 @@ class LearnerConfig:
     num_epochs: int = 5
     num_minibatches: int = 4
     adv_eps: float = 1e-8
+    # --- speed (not in the paper; docs/benchmarks.md) ---
+    compute_dtype: str = "float32"          # "bfloat16": networks compute in bf16, params/losses f32
 
     def __post_init__(self):
         check(self.num_modes >= 1, f"num_modes must be >= 1, got {self.num_modes}")
@@ -124,6 +128,8 @@ class LearnerConfig:
         check(self.max_grad_norm > 0, f"max_grad_norm must be > 0, got {self.max_grad_norm}")
         check(self.num_epochs >= 1, f"num_epochs must be >= 1, got {self.num_epochs}")
         check(self.num_minibatches >= 1, f"num_minibatches must be >= 1, got {self.num_minibatches}")
+        check(self.compute_dtype in COMPUTE_DTYPES,
+              f"unknown compute_dtype {self.compute_dtype!r}; choose one of {', '.join(COMPUTE_DTYPES)}")
 
     @property
     def num_critics(self) -> int:

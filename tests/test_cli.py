@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from dhal_jax import bench, train
@@ -64,12 +65,15 @@ def test_cli_run_writes_a_run_dir(tmp_path, capsys):
 
 
 def test_bench_train_reports_rates(capsys):
-    assert bench.main(["train", "--preset", "toy", "--iterations", "2"]) == 0
+    """Also trains with the bfloat16 networks (train_speed.sh's bf16 variants)."""
+    assert bench.main(["train", "--preset", "toy", "--iterations", "2", "learner.compute_dtype=bfloat16"]) == 0
     result = json.loads(capsys.readouterr().out)
     for key in ("train_env_steps_per_s", "iteration_s", "compile_s", "rollout_env_steps_per_s",
                 "learner_share"):
         assert result[key] > 0, key
     assert result["num_envs"] == 32 and "device_memory" in result
+    assert result["overrides"] == {"learner.compute_dtype": "bfloat16"}
+    assert np.isfinite(result["final_reward_total"])
 
 
 def test_ctrl_c_finishes_the_chunk_and_checkpoints_it(tmp_path):

@@ -81,3 +81,28 @@ def test_update_moves_selector_only_through_dynamics(setup):
         np.testing.assert_allclose(upd, old, atol=1e-20)
     assert not np.allclose(new.params.network["actor"]["MLP_0"]["Dense_0"]["kernel"],
                            ls.params.network["actor"]["MLP_0"]["Dense_0"]["kernel"])
+
+
+def test_bfloat16_compute_is_mixed_precision(setup):
+    """compute_dtype=bfloat16: same parameters (float32), float32 outputs close to the float32
+    networks', the gradient routing unchanged, and an update that stays finite and float32."""
+    ls, batch, obs = setup
+    cfg16 = learner.small_config(compute_dtype="bfloat16", num_epochs=1, num_minibatches=2)
+    a32, i32 = learner.act(ls.params, obs, jax.random.key(6), CFG, deterministic=True)
+    a16, i16 = learner.act(ls.params, obs, jax.random.key(6), cfg16, deterministic=True)
+    assert a16.dtype == i16["values"].dtype == i16["latent"].dtype == jnp.float32
+    np.testing.assert_allclose(a16, a32, atol=0.05)
+    np.testing.assert_allclose(i16["latent"], i32["latent"], atol=0.05, rtol=0.05)
+    np.testing.assert_allclose(i16["values"], i32["values"], atol=0.05, rtol=0.05)
+    assert not np.array_equal(a16, a32)                 # it did compute in bfloat16
+    samples = learner.prepare_samples(ls.params, batch, cfg16)
+    grads, _ = jax.grad(learner.ppo_loss, has_aux=True)(ls.params, samples, cfg16)
+    assert _all_zero(grads.network["selector"]) and _none_zero(grads.network["actor"])
+    new, metrics = learner.update(ls, batch, jax.random.key(4), cfg16)
+    assert all(x.dtype == jnp.float32 for x in jax.tree.leaves(new.params.network))
+    assert all(np.isfinite(v) for v in jax.tree.leaves(metrics))
+
+
+def test_compute_dtype_is_validated():
+    with pytest.raises(ValueError, match="compute_dtype"):
+        learner.small_config(compute_dtype="float16")

@@ -5,7 +5,7 @@ delta ~ Categorical(softmax(logits)) is drawn by Gumbel-max and trained with the
 straight-through estimator (Bengio et al. 2013): forward one-hot, backward softmax.
 """
 
-from typing import Optional, Sequence
+from typing import Any, Optional, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -17,13 +17,14 @@ class ModeSelector(nn.Module):
 
     num_modes: int
     hidden: Sequence[int] = (256, 64, 32)
+    dtype: Any = jnp.float32                # compute dtype; logits return as float32
 
     @nn.compact
     def __call__(self, history: jax.Array) -> jax.Array:
         x = history.reshape(history.shape[:-2] + (-1,))
         for width in self.hidden:
-            x = nn.elu(nn.Dense(width)(x))
-        return nn.Dense(self.num_modes)(x)
+            x = nn.elu(nn.Dense(width, dtype=self.dtype)(x))
+        return nn.Dense(self.num_modes, dtype=self.dtype)(x).astype(jnp.float32)
 
 
 def sample_mode(logits: jax.Array, key: jax.Array, tau: Optional[float] = None) -> jax.Array:

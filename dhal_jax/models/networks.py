@@ -5,6 +5,8 @@
 axis = mode), ``actor`` and ``critics`` (G stacked critic MLPs: glide, push, sim2real, or one).
 The actor reads the VAE *mean* mu of the selected mode (not a sample), with the one-hot mode
 under stop_gradient, so PPO reaches the encoders but never the selector.
+Every module computes in ``cfg.compute_dtype`` (float32, or bfloat16 for mixed precision:
+parameters stay float32, each module's outputs return as float32).
 """
 
 from typing import Any, Sequence
@@ -25,13 +27,14 @@ class MLP(nn.Module):
     hidden: Sequence[int]
     out: int
     out_scale: float = 1.0
+    dtype: Any = jnp.float32
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         for width in self.hidden:
-            x = nn.elu(nn.Dense(width)(x))
+            x = nn.elu(nn.Dense(width, dtype=self.dtype)(x))
         init = nn.initializers.variance_scaling(self.out_scale**2, "fan_in", "truncated_normal")
-        return nn.Dense(self.out, kernel_init=init)(x)
+        return nn.Dense(self.out, kernel_init=init, dtype=self.dtype)(x).astype(jnp.float32)
 
 
 class Actor(nn.Module):
@@ -42,12 +45,13 @@ class Actor(nn.Module):
     policy: str = "beta"
     bound: float = 3.0
     init_log_std: float = 0.0
+    dtype: Any = jnp.float32
 
     @nn.compact
     def __call__(self, x: jax.Array):
         if self.policy == "beta":
-            return ScaledBeta.from_output(MLP(self.hidden, 2 * self.action_dim, 0.01)(x), self.bound)
-        mean = MLP(self.hidden, self.action_dim, 0.01)(x)
+            return ScaledBeta.from_output(MLP(self.hidden, 2 * self.action_dim, 0.01, self.dtype)(x), self.bound)
+        mean = MLP(self.hidden, self.action_dim, 0.01, self.dtype)(x)
         log_std = self.param("log_std", nn.initializers.constant(self.init_log_std), (self.action_dim,))
         return ClippedGaussian(mean, jnp.broadcast_to(log_std, mean.shape), self.bound)
 
@@ -60,22 +64,23 @@ class DHALNetwork(nn.Module):
 
     def setup(self):
         cfg, spec = self.cfg, self.spec
-        self.selector = ModeSelector(cfg.num_modes, tuple(cfg.selector_hidden))
+        dtype = jnp.dtype(cfg.compute_dtype)
+        self.selector = ModeSelector(cfg.num_modes, tuple(cfg.selector_hidden), dtype)
         self.encoders = nn.vmap(
             Encoder, variable_axes={"params": 0}, split_rngs={"params": True},
             in_axes=None, out_axes=0, axis_size=cfg.num_modes,
         )(cfg.encoder_frame_features, tuple(cfg.encoder_channels), tuple(cfg.encoder_kernels),
-          tuple(cfg.encoder_strides), cfg.encoder_hidden, cfg.latent_dim, cfg.vae_linear)
+          tuple(cfg.encoder_strides), cfg.encoder_hidden, cfg.latent_dim, cfg.vae_linear, dtype)
         self.decoders = nn.vmap(
             Decoder, variable_axes={"params": 0}, split_rngs={"params": True},
             in_axes=0, out_axes=0, axis_size=cfg.num_modes,
-        )(spec.dynamics, spec.contacts, tuple(cfg.decoder_hidden), cfg.vae_linear)
+        )(spec.dynamics, spec.contacts, tuple(cfg.decoder_hidden), cfg.vae_linear, dtype)
         self.actor = Actor(tuple(cfg.actor_hidden), spec.action, cfg.policy, cfg.action_bound,
-                           cfg.init_log_std)
+                           cfg.init_log_std, dtype)
         self.critics = nn.vmap(
             MLP, variable_axes={"params": 0}, split_rngs={"params": True},
             in_axes=None, out_axes=0, axis_size=cfg.num_critics,
-        )(tuple(cfg.critic_hidden), 1)
+        )(tuple(cfg.critic_hidden), 1, 1.0, dtype)
 
     def mode_logits(self, history):
         """Automaton logits (..., K)."""

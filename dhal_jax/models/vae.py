@@ -8,9 +8,10 @@ Decoder (one mode): latent -> 64 -> 128 -> 256 (ELU; the paper table lists the s
 from the same trunk, contact logits (a sigmoid gives the contact probabilities; no contact
 head when there are no contact targets).
 ``linear=True`` drops every ELU (a VAE linear in the history; used by the hybrid-system check).
+``dtype`` is the compute dtype (outputs return as float32; parameters are float32).
 """
 
-from typing import Sequence
+from typing import Any, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -41,17 +42,19 @@ class Encoder(nn.Module):
     hidden: int = 64
     latent: int = 20
     linear: bool = False
+    dtype: Any = jnp.float32
 
     @nn.compact
     def __call__(self, history: jax.Array):
-        act = hidden_activation(self.linear)
-        x = act(nn.Dense(self.frame_features)(history))
+        act, dt = hidden_activation(self.linear), self.dtype
+        x = act(nn.Dense(self.frame_features, dtype=dt)(history))
         for c, k, s in zip(self.channels, self.kernels, self.strides):
-            x = act(nn.Conv(c, kernel_size=(k,), strides=(s,), padding="VALID")(x))
+            x = act(nn.Conv(c, kernel_size=(k,), strides=(s,), padding="VALID", dtype=dt)(x))
         x = x.reshape(x.shape[:-2] + (-1,))
-        x = act(nn.Dense(self.hidden)(x))
-        logvar = jnp.clip(nn.Dense(self.latent, name="logvar")(x), -10.0, 10.0)  # exp() stays finite
-        return nn.Dense(self.latent, name="mu")(x), logvar
+        x = act(nn.Dense(self.hidden, dtype=dt)(x))
+        logvar = nn.Dense(self.latent, name="logvar", dtype=dt)(x).astype(jnp.float32)
+        mu = nn.Dense(self.latent, name="mu", dtype=dt)(x).astype(jnp.float32)
+        return mu, jnp.clip(logvar, -10.0, 10.0)  # exp() stays finite
 
 
 class Decoder(nn.Module):
@@ -61,16 +64,17 @@ class Decoder(nn.Module):
     contacts_out: int
     hidden: Sequence[int] = (64, 128, 256)
     linear: bool = False
+    dtype: Any = jnp.float32
 
     @nn.compact
     def __call__(self, z: jax.Array):
         x = z
         for width in self.hidden:
-            x = hidden_activation(self.linear)(nn.Dense(width)(x))
-        frame = nn.Dense(self.frame_out, name="frame")(x)
+            x = hidden_activation(self.linear)(nn.Dense(width, dtype=self.dtype)(x))
+        frame = nn.Dense(self.frame_out, name="frame", dtype=self.dtype)(x).astype(jnp.float32)
         if self.contacts_out == 0:
-            return frame, jnp.zeros(x.shape[:-1] + (0,), x.dtype)
-        return frame, nn.Dense(self.contacts_out, name="contact")(x)
+            return frame, jnp.zeros(x.shape[:-1] + (0,), jnp.float32)
+        return frame, nn.Dense(self.contacts_out, name="contact", dtype=self.dtype)(x).astype(jnp.float32)
 
 
 def reparameterise(key: jax.Array, mu: jax.Array, logvar: jax.Array) -> jax.Array:
