@@ -8,7 +8,9 @@
 #   bash experiments/device_train.sh finish NAME            # waits for the trainer to stop
 # `start` resumes runs/NAME from carried/NAME.tgz when present. TRAIN_SECONDS bounds the
 # trainer's wall clock (SIGINT: the running chunk finishes and is checkpointed; periodic
-# checkpoints every 20 iterations in case the machine is taken back).
+# checkpoints every 20 iterations in case the machine is taken back). With WAIT_SECONDS above
+# TRAIN_SECONDS (e.g. `start NAME 500 570 ...`), `start` alone trains, waits for the trainer
+# to stop and packs it: one command, no `finish` needed.
 set -u
 cmd=$1; name=$2; shift 2
 run="runs/$name"; log="runs/$name.log"
