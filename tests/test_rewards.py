@@ -52,7 +52,8 @@ def test_term_names_and_weights_match_the_appendix():
         "glide/feet_on_board": 0.3, "glide/contact_num": 0.3, "glide/feet_distance": 1.8,
         "glide/joint_pos": 1.2, "glide/hip_pos": 1.2,
         "push/lin_vel": 1.6, "push/ang_vel": 0.8, "push/hip_pos": 0.6, "push/orientation": -2.0,
-        "push/feet_ground": 0.0, "push/stance": 0.0,   # our experiment switches, off by default (not in the table)
+        # our experiment switches, off by default (not in the table)
+        "push/feet_ground": 0.0, "push/stance": 0.0, "push/feet_distance": 0.0,
         "sim2real/wheel_contact": 0.8, "sim2real/board_height": 1.0, "sim2real/joint_acc": -2.5e-7,
         "sim2real/collisions": -1.0, "sim2real/action_rate": -0.22, "sim2real/delta_torques": -1.0e-7,
         "sim2real/torques": -1.0e-5, "sim2real/lin_vel_z": -0.1, "sim2real/ang_vel_xy": -0.01,
@@ -235,3 +236,40 @@ def test_push_stance(on_board, ground, expected):
     assert float(t["push/stance"]) == pytest.approx(0.7 * expected * PUSH * DT)
     _, t0 = rewards(glide_frame(), contacts=_flags(on_board, ground))
     assert t0["push/stance"] == 0.0                      # weight 0 by default
+
+
+def _pushing_feet_at(dx=0.0, lateral=robot.PUSH_FOOT_LATERAL, height=robot.FOOT_RADIUS):
+    """Glide frame with FR, RR moved to deck-frame (x + dx, y + lateral) of their markers at
+    world height ``height`` (level deck, so deck and world axes agree)."""
+    sim = glide_frame()
+    feet = np.asarray(sim.feet_pos).copy()
+    for i in (robot.LEGS.index("FR"), robot.LEGS.index("RR")):
+        feet[i] += (dx, lateral, 0.0)
+        feet[i, 2] = height
+    return glide_frame(feet_pos=feet)
+
+
+@pytest.mark.parametrize("dx", [0.0, 0.12, -0.2])
+def test_push_feet_distance_pays_the_stance_beside_the_deck(dx):
+    """1 with both right feet on the ground beside the deck, wherever along the stroke (x)."""
+    weights = dataclasses.replace(W, push_feet_distance=0.9)
+    sim = _pushing_feet_at(dx)
+    _, t = compute_rewards(sim, sim, ZERO_ACTION, ZERO_ACTION, _flags((0, 1, 0, 1), (1, 0, 1, 0)),
+                           PHASE, COMMAND, EnvConfig(), weights, DT)
+    assert float(t["push/feet_distance"]) == pytest.approx(0.9 * PUSH * DT, rel=1e-5)
+    assert rewards(sim)[1]["push/feet_distance"] == 0.0      # weight 0 by default
+
+
+def test_push_feet_distance_falls_off_with_lateral_and_height_error():
+    weights = dataclasses.replace(W, push_feet_distance=1.0)
+
+    def value(sim):
+        _, t = compute_rewards(sim, sim, ZERO_ACTION, ZERO_ACTION, _flags((1, 1, 1, 1)), PHASE, COMMAND,
+                               EnvConfig(), weights, DT)
+        return float(t["push/feet_distance"]) / (PUSH * DT)
+
+    # on the deck: each foot 0.17 m inward and DECK_HEIGHT - r above the ground
+    on_deck = np.exp(-3 * 2 * np.hypot(0.17, DECK_HEIGHT - robot.FOOT_RADIUS))
+    assert value(glide_frame()) == pytest.approx(on_deck, rel=1e-4)
+    assert value(_pushing_feet_at(lateral=robot.PUSH_FOOT_LATERAL - 0.1)) == pytest.approx(np.exp(-0.6), rel=1e-4)
+    assert value(_pushing_feet_at(height=robot.FOOT_RADIUS + 0.05)) == pytest.approx(np.exp(-0.3), rel=1e-4)

@@ -24,12 +24,19 @@ sparse contact-related rewards during the pushing phase", but its weight table l
 It is an experiment switch (``env.rewards.push_feet_ground``) for docs/training.md, as is
 ``push/stance`` (``env.rewards.push_stance``, weight 0): 1 while *both* pushing feet are on
 the ground off the deck - the paper's pushing stance ("both of the robot's right legs fully in
-contact with the ground", Sec. V-B) - the push-phase mirror of contact_num's all-four bonus.
+contact with the ground", Sec. V-B) - the push-phase mirror of contact_num's all-four bonus -
+and ``push/feet_distance`` (``env.rewards.push_feet_distance``, weight 0), the push-phase
+mirror of glide/feet_distance: exp(-3 sum_{FR, RR} ||(d_y, d_z)||), where d_y is the foot's
+deck-frame lateral offset from its spot beside the deck (its marker + ``PUSH_FOOT_LATERAL``,
+where the push keyframe puts it) and d_z its height above flat ground. It leaves the stroke
+direction (deck x) free and gives a dense pull towards the stance that the sparse contact
+terms pay for only once it is reached.
 """
 
 import jax.numpy as jnp
 
 from dhal_jax.envs import robot
+from dhal_jax.envs.contacts import marker_offsets
 from dhal_jax.envs.config import RewardWeights  # noqa: F401  (re-exported: the weights live in EnvConfig)
 from dhal_jax.envs.math import projected_gravity, quat_rotate_inverse
 from dhal_jax.envs.phase import PhaseState
@@ -59,6 +66,7 @@ TERM_WEIGHTS = {
     "push/orientation": "orientation",
     "push/feet_ground": "push_feet_ground",
     "push/stance": "push_stance",
+    "push/feet_distance": "push_feet_distance",
     "sim2real/wheel_contact": "wheel_contact",
     "sim2real/board_height": "board_height",
     "sim2real/joint_acc": "joint_acc",
@@ -110,13 +118,23 @@ def pushing_feet_on_ground(contacts):
     return jnp.sum(_pushing_feet_down(contacts))
 
 
+def push_feet_distance(sim):
+    """exp(-3 sum over FR, RR of the distance to the ground spot beside the deck, in the
+    deck's y-z plane (module docstring); 1 in the push keyframe's stance."""
+    idx = jnp.asarray(PUSH_FEET_IDX)
+    d_y = marker_offsets(sim)[idx, 1] - robot.PUSH_FOOT_LATERAL
+    d_z = sim.feet_pos[idx, 2] - robot.FOOT_RADIUS
+    return jnp.exp(-FEET_DISTANCE_SCALE * jnp.sum(jnp.sqrt(d_y ** 2 + d_z ** 2)))
+
+
 def push_expressions(sim, command, contacts):
-    """Unweighted push-critic expressions (Table II, plus ``feet_ground``)."""
+    """Unweighted push-critic expressions (Table II, plus the optional terms above)."""
     v_body = quat_rotate_inverse(sim.base_quat, sim.base_linvel)
     gravity = projected_gravity(sim.base_quat)
     return {
         "push/feet_ground": pushing_feet_on_ground(contacts),
         "push/stance": jnp.min(_pushing_feet_down(contacts)),
+        "push/feet_distance": push_feet_distance(sim),
         "push/lin_vel": jnp.exp(-((command[0] - v_body[0]) ** 2) / LIN_VEL_SIGMA),
         "push/ang_vel": jnp.exp(-((command[2] - sim.base_angvel[2]) ** 2) / YAW_SIGMA),
         "push/hip_pos": jnp.exp(-_hip_error(sim.q, jnp.asarray(robot.DEFAULT_POSE))),

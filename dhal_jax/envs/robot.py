@@ -46,6 +46,12 @@ KD = 1.0
 ACTION_SCALE = 0.25
 ACTION_BOUND = 3.0
 
+#: Foot sphere radius (mjcf/go1.xml, class "foot").
+FOOT_RADIUS = 0.02
+#: Deck-frame lateral (y) offset of the pushing feet from their deck markers in the push
+#: keyframe (right feet on the ground beside the deck; measured with mjcf/make_keyframes.py's pose).
+PUSH_FOOT_LATERAL = -0.17
+
 #: Foot-target markers in the deck frame (FR, FL, RR, RL order).
 TARGET_OFFSETS = np.array(
     [[0.0, -0.14, 0.0], [0.0, 0.0, 0.0], [-0.4, -0.14, 0.0], [-0.4, 0.0, 0.0]], np.float32
