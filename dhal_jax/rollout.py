@@ -11,7 +11,8 @@ from state ``t`` to ``t + 1``:
   33 + free-foot contact probabilities 3, paper Eqs. 6-7), ``hidden`` (actor's last hidden
   layer, the t-SNE input of Fig. 10);
 - outcome, state t + 1: ``actual_dynamics`` (``obs["dynamics"]``, before any auto-reset),
-  ``reward`` (glide, push, sim2real), ``done``, ``truncation``, ``phase`` and the glide/push
+  ``reward`` (glide, push, sim2real), ``reward_terms`` (every weighted term, in
+  ``REWARD_TERMS`` order), ``done``, ``truncation``, ``phase`` and the glide/push
   indicators, and the SimFrame-like pose: ``qpos``, ``base_pos``, ``base_quat``,
   ``base_linvel_body``, ``deck_pos``, ``deck_quat``, ``q``, ``qd``, ``tau``, contacts
   ``foot_board_contact``, ``foot_ground_contact``, ``wheel_contact``;
@@ -25,9 +26,14 @@ Where an episode ended (``done``) the pose and contact fields are those of the f
 the env auto-reset to (the world keeps only reward/done/metrics/dynamics of the ended step).
 ``initial`` holds the reset state's ``base_pos``, ``qpos`` and SimFrame ``sim`` (leading axis
 ``num_envs``).
+
+``push_override`` (a ``PushOverride``, for experiments such as
+``dhal_jax.experiments.push_probe``) replaces chosen action components by fixed values in
+every push-phase step (push indicator > 0.5 at state t); ``action`` records what was applied.
 """
 
 import functools
+from typing import NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
@@ -37,8 +43,28 @@ from dhal_jax import learner as learner_lib
 from dhal_jax.config_utils import fields_dict
 from dhal_jax.envs import make
 from dhal_jax.envs.math import quat_rotate_inverse
+from dhal_jax.envs.rewards import TERM_WEIGHTS
 from dhal_jax.models.automaton import select_mode
 from dhal_jax.models.networks import DHALNetwork
+
+
+#: Order of the last axis of ``reward_terms``.
+REWARD_TERMS = tuple(TERM_WEIGHTS)
+
+
+class PushOverride(NamedTuple):
+    """Action components (``mask``, 12 bools) set to ``value`` (12 floats) in push phases."""
+
+    mask: tuple
+    value: tuple
+
+
+def apply_push_override(action, push_indicator, override: Optional[PushOverride]):
+    """``action`` (N, A) with the override's components replaced where ``push_indicator`` > 0.5."""
+    if override is None:
+        return action
+    mask = jnp.asarray(override.mask, bool) & (push_indicator > 0.5)[:, None]
+    return jnp.where(mask, jnp.asarray(override.value, action.dtype), action)
 
 
 @functools.lru_cache(maxsize=8)
@@ -81,39 +107,42 @@ def _record(state, nxt, action, info, extras, t, dt) -> dict:
         "foot_board_contact": contacts.on_board, "foot_ground_contact": contacts.ground,
         "wheel_contact": contacts.wheels,
         "reward": jnp.stack([nxt.reward[g] for g in learner_lib.REWARD_GROUPS], axis=-1),
+        "reward_terms": jnp.stack([nxt.metrics[k] for k in REWARD_TERMS], axis=-1),
         "done": nxt.done, "truncation": nxt.info["truncation"],
     }
     rec.update(extras)
     return rec
 
 
-def _scan_step(env, cfg, params, carry, t):
+def _scan_step(env, cfg, override, params, carry, t):
     state, key = carry
     obs = {"actor": state.obs["actor"], "critic": state.obs["critic"]}
     action, info = learner_lib.act(params, obs, key, cfg, deterministic=True)
+    action = apply_push_override(action, state.info["phase"].push, override)
     extras = policy_extras(params, cfg, obs, info["mode"])
     nxt = jax.vmap(env.step)(state, action)
     rec = _record(state, nxt, action, info, extras, t, env.config.control_dt)
     return (nxt, key), rec
 
 
-def _rollout(env, cfg, num_envs, num_steps, params, key):
+def _rollout(env, cfg, num_envs, num_steps, override, params, key):
     state = jax.vmap(env.reset)(jax.random.split(key, num_envs))
     initial = {"base_pos": state.info["sim"].base_pos, "qpos": state.pipeline_state.qpos,
                "sim": state.info["sim"]}
-    step = functools.partial(_scan_step, env, cfg, params)
+    step = functools.partial(_scan_step, env, cfg, override, params)
     _, recs = jax.lax.scan(step, (state, key), jnp.arange(num_steps))
     recs = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), recs)   # (N, T, ...)
     return initial, recs
 
 
 @functools.lru_cache(maxsize=16)
-def compiled_rollout(env, cfg, num_envs: int, num_steps: int):
+def compiled_rollout(env, cfg, num_envs: int, num_steps: int, override: Optional[PushOverride] = None):
     """The jitted ``(params, key) -> (initial, records)`` for one env/learner/size (cached)."""
-    return jax.jit(functools.partial(_rollout, env, cfg, num_envs, num_steps))
+    return jax.jit(functools.partial(_rollout, env, cfg, num_envs, num_steps, override))
 
 
-def run_rollout(env, params, cfg, key, num_envs: int = 1, num_steps: int | None = None):
+def run_rollout(env, params, cfg, key, num_envs: int = 1, num_steps: int | None = None,
+                push_override: Optional[PushOverride] = None):
     """Deterministic rollout (module docstring); returns ``(initial, records)`` of numpy arrays."""
     if num_steps is None:
         num_steps = env.config.episode_steps
@@ -124,7 +153,7 @@ def run_rollout(env, params, cfg, key, num_envs: int = 1, num_steps: int | None 
     # Same avals and uncommitted placement for fresh and restored parameters: one compile.
     params = jax.tree.map(lambda x: jnp.asarray(np.asarray(x, np.float32)), params)
     key = jnp.asarray(np.asarray(key))
-    fn = compiled_rollout(env, cfg, int(num_envs), int(num_steps))
+    fn = compiled_rollout(env, cfg, int(num_envs), int(num_steps), push_override)
     return jax.device_get(fn(params, key))
 
 
@@ -132,17 +161,18 @@ def run_rollout(env, params, cfg, key, num_envs: int = 1, num_steps: int | None 
 CPU_MAX_BATCH = 32
 
 
-def run_episodes(env, params, cfg, key, num_envs: int, num_steps: int | None = None, max_batch=None):
+def run_episodes(env, params, cfg, key, num_envs: int, num_steps: int | None = None, max_batch=None,
+                 push_override: Optional[PushOverride] = None):
     """``run_rollout`` of ``num_envs`` envs in batches of at most ``max_batch`` (default: all at
     once on accelerators, ``CPU_MAX_BATCH`` on CPU); one batch uses ``key`` itself, batch ``i``
     of several ``fold_in(key, i)``. Returns the concatenated ``(initial, records)``."""
     if max_batch is None:
         max_batch = CPU_MAX_BATCH if jax.default_backend() == "cpu" else num_envs
     if num_envs <= max_batch:
-        return run_rollout(env, params, cfg, key, num_envs, num_steps)
+        return run_rollout(env, params, cfg, key, num_envs, num_steps, push_override)
     batches = -(-num_envs // max_batch)
     size = -(-num_envs // batches)            # equal batches: one compiled size
-    parts = [run_rollout(env, params, cfg, jax.random.fold_in(key, i), size, num_steps)
+    parts = [run_rollout(env, params, cfg, jax.random.fold_in(key, i), size, num_steps, push_override)
              for i in range(batches)]
     return jax.tree.map(lambda *xs: np.concatenate(xs, axis=0)[:num_envs], *parts)
 

@@ -73,14 +73,14 @@ def pose_rewards(pose: str, seconds: float = 4.0, command=(1.0, 0.0), seed: int 
     }
 
 
-def parse_env_overrides(items) -> EnvConfig:
-    """``["env.rewards.lin_vel=2", "env.scene=slope"]`` -> the EnvConfig with those values."""
+def parse_env_overrides(items, base: EnvConfig = EnvConfig()) -> EnvConfig:
+    """``["env.rewards.lin_vel=2", "env.scene=slope"]`` -> ``base`` with those values."""
     from dhal_jax.train import apply_overrides, parse_overrides
 
     overrides = parse_overrides(items)
     for key in overrides:
         check(key.startswith("env."), f"only env.KEY=VALUE overrides apply here, got {key!r}")
-    return apply_overrides(EnvConfig(), {k[len("env."):]: v for k, v in overrides.items()})
+    return apply_overrides(base, {k[len("env."):]: v for k, v in overrides.items()})
 
 
 def main(argv=None) -> int:
