@@ -95,7 +95,7 @@ def nominal(env_config):
     return replace_checked(env_config, randomize=False)
 
 
-def _alive(done: np.ndarray) -> np.ndarray:
+def alive_mask(done: np.ndarray) -> np.ndarray:
     """Steps before (not including) the first ``done``; (N, T) bool."""
     return np.cumsum(done > 0.5, axis=-1) == 0
 
@@ -126,7 +126,7 @@ def board_cycles(on_board: np.ndarray, min_hold: int = MIN_HOLD_STEPS) -> int:
 
 def episode_metrics(initial: dict, rec: dict) -> dict:
     """Per-episode arrays (N,) of a rollout's records (``dhal_jax.rollout``, shapes (N, T, ...))."""
-    alive = _alive(rec["done"])
+    alive = alive_mask(rec["done"])
     n = alive.shape[0]
     xy = np.concatenate([initial["base_pos"][:, None, :2], rec["base_pos"][..., :2]], axis=1)
     steps = np.linalg.norm(np.diff(xy, axis=1), axis=-1)
@@ -158,7 +158,7 @@ def support_states(rec: dict) -> dict:
 def summarize(initial: dict, rec: dict) -> dict:
     """Scenario summary (module docstring) of a rollout with one episode per env."""
     ep = episode_metrics(initial, rec)
-    alive = _alive(rec["done"])
+    alive = alive_mask(rec["done"])
     glide = alive & (rec["glide_indicator"] > 0.5)
     push = alive & (rec["push_indicator"] > 0.5)
     feet_on = rec["foot_board_contact"].sum(-1) >= 3

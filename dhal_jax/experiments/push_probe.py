@@ -24,8 +24,9 @@ import numpy as np
 
 from dhal_jax.config_utils import check
 from dhal_jax.envs import robot
-from dhal_jax.eval import (DEFAULT_COMMAND, RIGHT_FEET, OneLineParser, cli_errors, load_skateboard_policy,
-                           parse_command, print_error, scenario_config, summarize, write_json, _alive)
+from dhal_jax.eval import (DEFAULT_COMMAND, RIGHT_FEET, OneLineParser, alive_mask, cli_errors,
+                           load_skateboard_policy, parse_command, print_error, scenario_config, summarize,
+                           write_json)
 from dhal_jax.experiments.pose_rewards import hold_action, parse_env_overrides
 from dhal_jax.rollout import REWARD_TERMS, PushOverride, cached_env, run_episodes
 
@@ -57,7 +58,7 @@ def variant_override(name: str):
 
 def push_contacts(rec: dict) -> dict:
     """Shares of live push-phase steps with FR, RR, and both, on the ground off the deck."""
-    push = _alive(rec["done"]) & (rec["push_indicator"] > 0.5)
+    push = alive_mask(rec["done"]) & (rec["push_indicator"] > 0.5)
     down = (rec["foot_ground_contact"][..., RIGHT_FEET] > 0.5) & (rec["foot_board_contact"][..., RIGHT_FEET] < 0.5)
     n = max(int(push.sum()), 1)
     return {"FR_ground": float(down[..., 0][push].sum() / n), "RR_ground": float(down[..., 1][push].sum() / n),
@@ -66,7 +67,7 @@ def push_contacts(rec: dict) -> dict:
 
 def terms_per_step(rec: dict) -> dict:
     """Mean of every weighted reward term over live steps (both phases)."""
-    alive = _alive(rec["done"])
+    alive = alive_mask(rec["done"])
     return {k: float(rec["reward_terms"][..., i][alive].mean()) for i, k in enumerate(REWARD_TERMS)}
 
 
