@@ -52,8 +52,7 @@ def variant_override(name: str):
     for leg, targets in legs.items():
         i = 3 * robot.LEGS.index(leg)
         q[i:i + 3], mask[i:i + 3] = targets, True
-    value = np.where(mask, hold_action(q), 0.0)
-    return PushOverride(tuple(bool(m) for m in mask), tuple(float(v) for v in value))
+    return PushOverride(tuple(bool(m) for m in mask), tuple(float(v) for v in hold_action(q)))
 
 
 def push_contacts(rec: dict) -> dict:
