@@ -20,6 +20,10 @@ update) measured in the same run; ``learner_share`` = 1 - rollout time / iterati
 cost: the learner's arithmetic per iteration from XLA's cost analysis (no timing): GFLOP and
 GB accessed of one minibatch step (PPO gradient, dynamics gradient, the whole step with both
 optimisers) and of the rollout's ``learner.act``; ``python -m dhal_jax.bench cost --preset paper``.
+
+learner: seconds per learner minibatch step (random data of the preset's minibatch size, a
+scan of ``--repeats`` steps) for each ``--variant``, the first being the baseline:
+``python -m dhal_jax.bench learner --variant learner.encoder_conv=xla --variant ''``.
 """
 
 import argparse
@@ -162,21 +166,37 @@ def _cost(fn, *args) -> dict:
     return {"gflop": cost.get("flops", 0.0) / 1e9, "gbytes": cost.get("bytes accessed", 0.0) / 1e9}
 
 
+def _learner_inputs(preset: str, overrides: list, concrete: bool):
+    """(learner config, learner state, one minibatch of the preset's size): abstract shapes
+    for the cost analysis, or random arrays (actions inside the bounds) for timing."""
+    from dhal_jax import learner as L, train
+
+    cfg = train.build_config(preset, train.parse_overrides(overrides))
+    spec, lcfg = train.make_env(cfg).obs_spec, cfg.learner
+    ls = L.init_learner(jax.random.PRNGKey(0), spec, lcfg)
+    m = cfg.steps_per_iteration // lcfg.num_minibatches
+    keys = iter(jax.random.split(jax.random.PRNGKey(1), 16))
+
+    def f32(*shape):
+        if not concrete:
+            return jax.ShapeDtypeStruct(shape, jnp.float32)
+        return jax.random.uniform(next(keys), shape, jnp.float32, -0.9, 0.9) * lcfg.action_bound
+
+    obs = lambda n: {"actor": f32(n, spec.history, spec.frame), "critic": f32(n, spec.critic)}
+    mode = (jnp.zeros((m,), jnp.int32) if concrete else jax.ShapeDtypeStruct((m,), jnp.int32))
+    mb = L.Minibatch(obs=obs(m), action=f32(m, spec.action), log_prob=f32(m), value=f32(m, lcfg.num_critics),
+                     returns=f32(m, lcfg.num_critics), advantage=f32(m), next_dynamics=f32(m, spec.dynamics + spec.contacts),
+                     mode=mode)
+    return cfg, lcfg, ls, mb, obs
+
+
 def bench_cost(args) -> dict:
     """Learner arithmetic per training iteration of a preset, from XLA's cost analysis of one
     minibatch step (PPO gradient, dynamics gradient, both with the optimiser updates) and of
     one batched ``learner.act``; device-independent counts (compiled for the local backend)."""
-    from dhal_jax import learner as L, train
+    from dhal_jax import learner as L
 
-    cfg = train.build_config(args.preset, train.parse_overrides(args.overrides))
-    spec, lcfg = train.make_env(cfg).obs_spec, cfg.learner
-    ls = L.init_learner(jax.random.PRNGKey(0), spec, lcfg)
-    m = cfg.steps_per_iteration // lcfg.num_minibatches
-    f32 = lambda *shape: jax.ShapeDtypeStruct(shape, jnp.float32)
-    obs = lambda n: {"actor": f32(n, spec.history, spec.frame), "critic": f32(n, spec.critic)}
-    mb = L.Minibatch(obs=obs(m), action=f32(m, spec.action), log_prob=f32(m), value=f32(m, lcfg.num_critics),
-                     returns=f32(m, lcfg.num_critics), advantage=f32(m), next_dynamics=f32(m, spec.dynamics + spec.contacts),
-                     mode=jax.ShapeDtypeStruct((m,), jnp.int32))
+    cfg, lcfg, ls, mb, obs = _learner_inputs(args.preset, args.overrides, concrete=False)
     key = jax.random.PRNGKey(0)
     ppo = _cost(lambda p, b: jax.grad(L.ppo_loss, has_aux=True)(p, b, lcfg), ls.params, mb)
     dynamics = _cost(lambda p, b, k: jax.grad(L.dynamics_loss, has_aux=True)(
@@ -186,10 +206,47 @@ def bench_cost(args) -> dict:
     act = _cost(lambda p, o, k: L.act(p, o, k, lcfg), ls.params, obs(cfg.num_envs), key)
     steps = lcfg.num_epochs * lcfg.num_minibatches
     return {"benchmark": "cost", "preset": cfg.preset, "num_envs": cfg.num_envs, "num_steps": cfg.num_steps,
-            "minibatch": m, "minibatch_steps": steps, "backend": jax.default_backend(),
+            "minibatch": mb.advantage.shape[0], "minibatch_steps": steps, "backend": jax.default_backend(),
             "per_minibatch_step": {"ppo_grad": ppo, "dynamics_grad": dynamics, "step": step},
             "per_iteration": {"update_gflop": steps * step["gflop"], "update_gbytes": steps * step["gbytes"],
                               "act_gflop": cfg.num_steps * act["gflop"]}}
+
+
+def bench_learner(args) -> dict:
+    """Seconds of one learner minibatch step (both gradients and optimiser updates) of a preset
+    on random data, timed over ``--repeats`` steps in one scan, for each ``--variant`` (a
+    comma-separated list of overrides; the first variant is the baseline of the ratios)."""
+    from dhal_jax import learner as L
+
+    rows = []
+    for variant in args.variants:
+        overrides = list(args.overrides) + [v for v in variant.split(",") if v]
+        cfg, lcfg, ls, mb, _ = _learner_inputs(args.preset, overrides, concrete=True)
+
+        def steps(carry, key, lcfg=lcfg, mb=mb):
+            body = lambda c, k: (L.minibatch_step(c, (mb, k), lcfg, None)[0], None)
+            return jax.lax.scan(body, carry, jax.random.split(key, args.repeats))[0]
+
+        carry = (ls.params, ls.opt_state, ls.lr)
+        compiled, compile_s = _compile(steps, carry, jax.random.PRNGKey(2))
+        step_s = _timed(compiled, carry, jax.random.PRNGKey(2)) / args.repeats
+        rows.append({"variant": variant, "step_s": step_s, "compile_s": compile_s,
+                     "update_s_per_iteration": step_s * lcfg.num_epochs * lcfg.num_minibatches})
+    for row in rows:
+        row["vs_baseline"] = rows[0]["step_s"] / row["step_s"]
+    return {"benchmark": "learner", "preset": args.preset, "overrides": list(args.overrides),
+            "minibatch": int(mb.advantage.shape[0]), "repeats": args.repeats,
+            "device": str(jax.devices()[0]), "backend": jax.default_backend(), "variants": rows}
+
+
+def add_learner_parser(sub) -> None:
+    p = sub.add_parser("learner", help="seconds per learner minibatch step, per variant")
+    p.add_argument("--preset", default="paper")
+    p.add_argument("--repeats", type=int, default=10, help="minibatch steps per timed scan")
+    p.add_argument("--variant", dest="variants", action="append", default=None,
+                   help="comma-separated overrides of one variant (repeatable; '' = as configured)")
+    p.add_argument("overrides", nargs="*", metavar="key=value", help="TrainConfig overrides of every variant")
+    p.set_defaults(run=bench_learner)
 
 
 def add_cost_parser(sub) -> None:
@@ -205,14 +262,17 @@ def build_parser() -> argparse.ArgumentParser:
     add_env_parser(sub)
     add_train_parser(sub)
     add_cost_parser(sub)
+    add_learner_parser(sub)
     return parser
 
 
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if getattr(args, "iterations", 1) < 1:
-        parser.error("--iterations must be >= 1")
+    if getattr(args, "iterations", 1) < 1 or getattr(args, "repeats", 1) < 1:
+        parser.error("--iterations and --repeats must be >= 1")
+    if getattr(args, "benchmark", None) == "learner" and not args.variants:
+        args.variants = [""]
     if any(v < 1 for v in getattr(args, "envs", [1])) or getattr(args, "steps", 1) < 1:
         parser.error("--envs and --steps must be >= 1")
     try:

@@ -44,6 +44,8 @@ ACTOR_INPUTS = ("dhal", "privileged")
 LR_SCHEDULES = ("adaptive", "fixed")
 #: Compute dtypes of the networks (``compute_dtype``): float32, or bfloat16 mixed precision.
 COMPUTE_DTYPES = ("float32", "bfloat16")
+#: Encoder convolutions (``encoder_conv``): one matmul over stacked windows, or flax's nn.Conv.
+ENCODER_CONVS = ("matmul", "xla")
 #: Parameter groups each optimiser updates (top-level keys of the network params).
 PPO_GROUPS = ("actor", "critics", "encoders")
 DYNAMICS_GROUPS = ("selector", "encoders", "decoders")
@@ -95,6 +97,7 @@ class LearnerConfig:
     adv_eps: float = 1e-8
     # --- speed (not in the paper; docs/benchmarks.md) ---
     compute_dtype: str = "float32"          # "bfloat16": networks compute in bf16, params/losses f32
+    encoder_conv: str = "matmul"            # "xla": nn.Conv (same params and values; the baseline)
 
     def __post_init__(self):
         check(self.num_modes >= 1, f"num_modes must be >= 1, got {self.num_modes}")
@@ -130,6 +133,8 @@ class LearnerConfig:
         check(self.num_minibatches >= 1, f"num_minibatches must be >= 1, got {self.num_minibatches}")
         check(self.compute_dtype in COMPUTE_DTYPES,
               f"unknown compute_dtype {self.compute_dtype!r}; choose one of {', '.join(COMPUTE_DTYPES)}")
+        check(self.encoder_conv in ENCODER_CONVS,
+              f"unknown encoder_conv {self.encoder_conv!r}; choose one of {', '.join(ENCODER_CONVS)}")
 
     @property
     def num_critics(self) -> int:

@@ -12,7 +12,9 @@ from dhal_jax.envs.types import ObsSpec
 from dhal_jax.models.automaton import greedy_mode, mode_entropy, sample_mode, select_mode
 from dhal_jax.models.distributions import ClippedGaussian, ScaledBeta
 from dhal_jax.models.networks import DHALNetwork
-from dhal_jax.models.vae import conv_output_length
+from flax import linen as nn
+
+from dhal_jax.models.vae import WindowConv, conv_output_length
 
 SPEC = ObsSpec(history=20, frame=6, critic=7, dynamics=5, contacts=2, action=3)
 H = 3.0
@@ -68,6 +70,34 @@ def test_paper_sizes():
     assert shapes["actor"]["MLP_0"]["Dense_0"]["kernel"].shape == (20 + 48, 512)
     assert shapes["actor"]["MLP_0"]["Dense_3"]["kernel"].shape == (128, 24)
     assert shapes["critics"]["Dense_0"]["kernel"].shape == (3, 50, 512)
+
+
+@pytest.mark.parametrize("kernel,stride,length", [(6, 2, 20), (4, 2, 8), (3, 1, 5)])
+def test_window_conv_is_nn_conv(kernel, stride, length):
+    """The encoder's matmul convolution = flax's VALID nn.Conv: same parameters, same output."""
+    x = jax.random.normal(jax.random.key(0), (2, 5, length, 7))
+    ours = WindowConv(4, kernel, stride)
+    ref = nn.Conv(4, kernel_size=(kernel,), strides=(stride,), padding="VALID")
+    params = ref.init(jax.random.key(1), x)
+    assert jax.tree.map(jnp.shape, ours.init(jax.random.key(1), x)) == jax.tree.map(jnp.shape, params)
+    params = jax.tree.map(lambda p: jax.random.normal(jax.random.key(2), p.shape), params)  # non-zero bias
+    out = ours.apply(params, x)
+    assert out.shape == (2, 5, conv_output_length(length, (kernel,), (stride,)), 4)
+    np.testing.assert_allclose(out, ref.apply(params, x), rtol=1e-5, atol=1e-5)
+
+
+def test_encoder_conv_switch_keeps_params_and_values():
+    """``encoder_conv=xla`` (nn.Conv, the speed baseline) runs the same parameters to the same mu."""
+    cfg = learner.small_config()
+    ls = learner.init_learner(jax.random.key(0), SPEC, cfg)
+    history = _obs(jax.random.key(1), (4,))["actor"]
+    mu, logvar = learner._apply(ls.params, cfg, "encode", history)
+    xla = learner.small_config(encoder_conv="xla")
+    mu_x, logvar_x = learner._apply(ls.params, xla, "encode", history)
+    np.testing.assert_allclose(mu, mu_x, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(logvar, logvar_x, rtol=1e-5, atol=1e-6)
+    with pytest.raises(ConfigError, match="encoder_conv"):
+        learner.small_config(encoder_conv="cudnn")
 
 
 def test_single_critic_values_and_privileged_actor():

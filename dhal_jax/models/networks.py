@@ -70,7 +70,8 @@ class DHALNetwork(nn.Module):
             Encoder, variable_axes={"params": 0}, split_rngs={"params": True},
             in_axes=None, out_axes=0, axis_size=cfg.num_modes,
         )(cfg.encoder_frame_features, tuple(cfg.encoder_channels), tuple(cfg.encoder_kernels),
-          tuple(cfg.encoder_strides), cfg.encoder_hidden, cfg.latent_dim, cfg.vae_linear, dtype)
+          tuple(cfg.encoder_strides), cfg.encoder_hidden, cfg.latent_dim, cfg.vae_linear, dtype,
+          cfg.encoder_conv)
         self.decoders = nn.vmap(
             Decoder, variable_axes={"params": 0}, split_rngs={"params": True},
             in_axes=0, out_axes=0, axis_size=cfg.num_modes,

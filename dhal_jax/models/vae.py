@@ -9,6 +9,8 @@ from the same trunk, contact logits (a sigmoid gives the contact probabilities; 
 head when there are no contact targets).
 ``linear=True`` drops every ELU (a VAE linear in the history; used by the hybrid-system check).
 ``dtype`` is the compute dtype (outputs return as float32; parameters are float32).
+The convolutions are ``WindowConv`` (one matmul over stacked windows) or, with
+``conv="xla"``, flax's ``nn.Conv``: the same parameters and values, a different XLA program.
 """
 
 from typing import Any, Sequence
@@ -32,6 +34,29 @@ def hidden_activation(linear: bool):
     return (lambda x: x) if linear else nn.elu
 
 
+class WindowConv(nn.Module):
+    """VALID 1-D convolution (..., T, C) -> (..., T', features) as one matmul over the stacked
+    windows (im2col), with ``nn.Conv``'s parameters (kernel (k, C, features), bias, same init
+    and names), so checkpoints of either load in the other. Vmapped over the K modes it stays
+    a batched matmul; ``nn.Conv`` there becomes feature-grouped convolutions and, in the
+    backward pass, batch-grouped ones (docs/benchmarks.md, encoder convolution)."""
+
+    features: int
+    kernel_size: int
+    stride: int
+    dtype: Any = jnp.float32
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        k, s, c = self.kernel_size, self.stride, x.shape[-1]
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (k, c, self.features))
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        n = conv_output_length(x.shape[-2], (k,), (s,))
+        windows = jnp.stack([x[..., t * s:t * s + k, :] for t in range(n)], axis=-3)
+        windows = windows.reshape(windows.shape[:-2] + (k * c,)).astype(self.dtype)
+        return windows @ kernel.reshape(k * c, self.features).astype(self.dtype) + bias.astype(self.dtype)
+
+
 class Encoder(nn.Module):
     """f_enc^i: history (..., H, F) -> mu, logvar (..., latent)."""
 
@@ -43,13 +68,16 @@ class Encoder(nn.Module):
     latent: int = 20
     linear: bool = False
     dtype: Any = jnp.float32
+    conv: str = "matmul"
 
     @nn.compact
     def __call__(self, history: jax.Array):
         act, dt = hidden_activation(self.linear), self.dtype
         x = act(nn.Dense(self.frame_features, dtype=dt)(history))
-        for c, k, s in zip(self.channels, self.kernels, self.strides):
-            x = act(nn.Conv(c, kernel_size=(k,), strides=(s,), padding="VALID", dtype=dt)(x))
+        for i, (c, k, s) in enumerate(zip(self.channels, self.kernels, self.strides)):
+            conv = (WindowConv(c, k, s, dt, name=f"Conv_{i}") if self.conv == "matmul" else
+                    nn.Conv(c, kernel_size=(k,), strides=(s,), padding="VALID", dtype=dt, name=f"Conv_{i}"))
+            x = act(conv(x))
         x = x.reshape(x.shape[:-2] + (-1,))
         x = act(nn.Dense(self.hidden, dtype=dt)(x))
         logvar = nn.Dense(self.latent, name="logvar", dtype=dt)(x).astype(jnp.float32)
