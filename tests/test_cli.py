@@ -116,3 +116,13 @@ def test_bench_cost_counts_the_learner_arithmetic(capsys):
     assert per_iteration["act_gflop"] > 0
     assert bench.main(["cost", "--preset", "toy", "bogus=1"]) == 2
 
+
+
+def test_bench_learner_times_each_variant_against_the_first(capsys):
+    argv = ["learner", "--preset", "toy", "--repeats", "2", "--variant", "learner.encoder_conv=xla", "--variant", ""]
+    assert bench.main(argv) == 0
+    rows = json.loads(capsys.readouterr().out)["variants"]
+    assert [r["variant"] for r in rows] == ["learner.encoder_conv=xla", ""]
+    assert rows[0]["vs_baseline"] == 1.0 and all(r["step_s"] > 0 for r in rows)
+    assert bench.main(["learner", "--preset", "toy", "--variant", "learner.encoder_conv=cudnn"]) == 2
+    assert "encoder_conv" in capsys.readouterr().err
