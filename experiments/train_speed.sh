@@ -9,7 +9,8 @@
 # steps with 4 line-search iterations (docs/benchmarks.md, physics sweep); `bf16` computes the
 # networks in bfloat16 (learner.compute_dtype: mixed precision, parameters and losses float32);
 # `dt10` halves the physics substeps (sim_dt 0.01 x 2 at the same 50 Hz control: a coarser
-# world, a candidate only).
+# world, a candidate only); `conv_xla` runs the encoder convolutions as flax's nn.Conv
+# (learner.encoder_conv=xla), the baseline of the default matmul-over-windows ones.
 set -u
 [ -n "${PYTHONPATH:-}" ] || { . experiments/device_setup.sh || exit 1; }
 variant() {  # NAME -> TrainConfig overrides of that variant
@@ -17,10 +18,11 @@ variant() {  # NAME -> TrainConfig overrides of that variant
     base)           echo "" ;;
     wide)           echo "num_envs=8192 num_steps=12 env.solver_ls_iterations=4" ;;
     bf16)           echo "learner.compute_dtype=bfloat16" ;;
+    conv_xla)       echo "learner.encoder_conv=xla" ;;
     wide_bf16)      echo "$(variant wide) $(variant bf16)" ;;
     wide_dt10)      echo "$(variant wide) env.sim_dt=0.01 env.decimation=2" ;;
     wide_dt10_bf16) echo "$(variant wide_dt10) $(variant bf16)" ;;
-    *) echo "unknown variant $1 (base, wide, bf16, wide_bf16, wide_dt10, wide_dt10_bf16)" >&2; return 2 ;;
+    *) echo "unknown variant $1 (base, wide, bf16, conv_xla, wide_bf16, wide_dt10, wide_dt10_bf16)" >&2; return 2 ;;
   esac
 }
 [ $# -gt 0 ] || set -- base wide_bf16 wide_dt10_bf16
