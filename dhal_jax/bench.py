@@ -167,8 +167,9 @@ def _cost(fn, *args) -> dict:
 
 
 def _learner_inputs(preset: str, overrides: list, concrete: bool):
-    """(learner config, learner state, one minibatch of the preset's size): abstract shapes
-    for the cost analysis, or random arrays (actions inside the bounds) for timing."""
+    """(train config, learner config, learner state, one minibatch of the preset's size,
+    ``obs(n)`` for n samples): abstract shapes for the cost analysis, or random arrays in
+    +-0.9 h (inside the action bounds) for timing."""
     from dhal_jax import learner as L, train
 
     cfg = train.build_config(preset, train.parse_overrides(overrides))
