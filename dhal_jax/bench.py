@@ -27,6 +27,7 @@ scan of ``--repeats`` steps) for each ``--variant``, the first being the baselin
 """
 
 import argparse
+import functools
 import json
 import sys
 import time
@@ -213,21 +214,23 @@ def bench_cost(args) -> dict:
                               "act_gflop": cfg.num_steps * act["gflop"]}}
 
 
+def _minibatch_steps(carry, key, lcfg, mb, repeats: int):
+    """``repeats`` learner minibatch steps on the same minibatch, in one scan."""
+    from dhal_jax import learner as L
+
+    body = lambda c, k: (L.minibatch_step(c, (mb, k), lcfg, None)[0], None)
+    return jax.lax.scan(body, carry, jax.random.split(key, repeats))[0]
+
+
 def bench_learner(args) -> dict:
     """Seconds of one learner minibatch step (both gradients and optimiser updates) of a preset
     on random data, timed over ``--repeats`` steps in one scan, for each ``--variant`` (a
     comma-separated list of overrides; the first variant is the baseline of the ratios)."""
-    from dhal_jax import learner as L
-
     rows = []
-    for variant in args.variants:
+    for variant in args.variants or [""]:
         overrides = list(args.overrides) + [v for v in variant.split(",") if v]
-        cfg, lcfg, ls, mb, _ = _learner_inputs(args.preset, overrides, concrete=True)
-
-        def steps(carry, key, lcfg=lcfg, mb=mb):
-            body = lambda c, k: (L.minibatch_step(c, (mb, k), lcfg, None)[0], None)
-            return jax.lax.scan(body, carry, jax.random.split(key, args.repeats))[0]
-
+        _, lcfg, ls, mb, _ = _learner_inputs(args.preset, overrides, concrete=True)
+        steps = functools.partial(_minibatch_steps, lcfg=lcfg, mb=mb, repeats=args.repeats)
         carry = (ls.params, ls.opt_state, ls.lr)
         compiled, compile_s = _compile(steps, carry, jax.random.PRNGKey(2))
         step_s = _timed(compiled, carry, jax.random.PRNGKey(2)) / args.repeats
@@ -272,8 +275,6 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if getattr(args, "iterations", 1) < 1 or getattr(args, "repeats", 1) < 1:
         parser.error("--iterations and --repeats must be >= 1")
-    if getattr(args, "benchmark", None) == "learner" and not args.variants:
-        args.variants = [""]
     if any(v < 1 for v in getattr(args, "envs", [1])) or getattr(args, "steps", 1) < 1:
         parser.error("--envs and --steps must be >= 1")
     try:
