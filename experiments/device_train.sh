@@ -2,7 +2,8 @@
 # One long training run on a device GPU that outlives a single 10-minute command
 # (docs/training.md). The trainer runs in its own process session (setsid) on the warm
 # machine; each command waits a while, prints the latest progress and packs a snapshot of the
-# run (checkpoint + metrics) into $OUT, so whatever the machine does next, the run is safe.
+# run (checkpoint + metrics) into $OUT - every 2 minutes while it waits and at its end - so
+# whatever the machine does next, or if the command is stopped at its limit, the run is safe.
 #   bash experiments/device_train.sh start  NAME TRAIN_SECONDS WAIT_SECONDS [key=value ...]
 #   bash experiments/device_train.sh watch  NAME WAIT_SECONDS
 #   bash experiments/device_train.sh finish NAME            # waits for the trainer to stop
@@ -20,22 +21,25 @@ pack() {  # config, metrics, log and the latest checkpoint as $OUT/NAME.tgz, in 
   latest=$(ls "$run/checkpoints" 2>/dev/null | grep -E '^[0-9]+$' | sort -n | tail -n 1)
   tar czf "/tmp/$name.tgz" -C runs "$name.log" "$name/config.json" "$name/metrics.jsonl" \
     ${latest:+"$name/checkpoints/$latest"}
-  rm -f "$OUT/$name.tgz"*
+  rm -rf "/tmp/$name.parts"; mkdir -p "/tmp/$name.parts"
   if [ "$(stat -c %s "/tmp/$name.tgz")" -gt 15000000 ]; then
-    split -b 15m -d "/tmp/$name.tgz" "$OUT/$name.tgz.part"
+    split -b 15m -d "/tmp/$name.tgz" "/tmp/$name.parts/$name.tgz.part"
   else
-    cp "/tmp/$name.tgz" "$OUT/"
+    cp "/tmp/$name.tgz" "/tmp/$name.parts/"
   fi
+  rm -f "$OUT/$name.tgz"*              # swap the snapshot in whole, so a command stopped at
+  mv "/tmp/$name.parts/"* "$OUT/"      # its limit still returns a complete earlier one
   ls -la "$OUT"
 }
 
 alive() { [ -f "runs/$name.pid" ] && kill -0 "$(cat "runs/$name.pid")" 2>/dev/null; }
 
 wait_for() {  # up to $1 seconds while the trainer lives, printing its progress each minute
-  local end=$((SECONDS + $1))
+  local end=$((SECONDS + $1)) packed=$SECONDS   # and packing a snapshot every 2 minutes
   while alive && [ $SECONDS -lt $end ]; do
     sleep 20
     [ $((SECONDS % 60)) -lt 20 ] && tail -n 1 "$log"
+    if [ $((SECONDS - packed)) -ge 120 ]; then pack >/dev/null 2>&1; packed=$SECONDS; fi
   done
   tail -n 4 "$log"
 }
