@@ -27,8 +27,8 @@ pack() {  # config, metrics, log and the latest checkpoint as $OUT/NAME.tgz, in 
   else
     cp "/tmp/$name.tgz" "/tmp/$name.parts/"
   fi
-  rm -f "$OUT/$name.tgz"*              # swap the snapshot in whole, so a command stopped at
-  mv "/tmp/$name.parts/"* "$OUT/"      # its limit still returns a complete earlier one
+  rm -f "$OUT/$name.tgz"*              # the old snapshot goes only once the new one is whole,
+  mv "/tmp/$name.parts/"* "$OUT/"      # so a command stopped at its limit returns a complete one
   ls -la "$OUT"
 }
 
