@@ -22,7 +22,9 @@ detachment (the FL foot leaving its deck marker). ``summarize`` aggregates a sce
 success_rate, episodes, mean_distance, glide_feet_on_board_frac (share of glide-phase steps
 with >= 3 feet on the board), push_vel_tracking_error (mean |v_xy - command| in push phase,
 m/s), push_foot_off_board_frac (share of push-phase steps with FR or RR off the deck: how
-often it pushes), falls, mode_alignment (share of glide-phase steps in the dominant glide mode plus
+often it pushes), falls, fall_causes (falls per cause, ``FALL_CAUSES``: the termination
+conditions of ``envs.termination`` and a non-finite physics state; one fall can have several),
+mode_alignment (share of glide-phase steps in the dominant glide mode plus
 push-phase steps outside it; also per phase), glide_mode_by_support (share of steps in the
 dominant glide mode per support state of the right feet, ``support_states``) and mean board
 cycles. Bad input prints one ``error: ...`` line and exits with status 2.
@@ -39,6 +41,7 @@ import numpy as np
 
 from dhal_jax.config_utils import ConfigError, check, replace_checked
 from dhal_jax.envs import robot
+from dhal_jax.envs.termination import CAUSES
 
 SCENARIOS = ("ceramic", "carpet", "disturbance", "slope", "step", "uneven")
 DEFAULT_COMMAND = (1.0, 0.0)
@@ -46,6 +49,8 @@ SUCCESS_DISTANCE = 5.0      # m (paper: "more than 5 meters")
 MIN_HOLD_STEPS = 5          # a board state counts once held this many control steps (0.1 s)
 FL = robot.LEGS.index("FL")
 RIGHT_FEET = [robot.LEGS.index("FR"), robot.LEGS.index("RR")]
+#: Names of the last axis of a rollout's ``failure_causes`` (``rollout.FAILURE_METRICS``).
+FALL_CAUSES = CAUSES + ("non_finite",)
 
 SHIPPED_POLICY = Path(__file__).resolve().parent / "assets" / "policy"
 
@@ -137,8 +142,9 @@ def episode_metrics(initial: dict, rec: dict) -> dict:
     detached = np.any(alive & (rec["foot_board_contact"][..., FL] < 0.5), axis=1)
     cycles = np.array([board_cycles(rec["foot_board_contact"][i][alive[i]]) for i in range(n)])
     success = (cycles >= 1) & (distance > SUCCESS_DISTANCE) & ~failed & ~detached
+    causes = (rec["failure_causes"][np.arange(n), first_done] > 0.5) & failed[:, None]
     return {"success": success, "distance": distance, "failed": failed, "detached": detached,
-            "cycles": cycles, "alive_steps": alive.sum(axis=1)}
+            "cycles": cycles, "alive_steps": alive.sum(axis=1), "fall_causes": causes}
 
 
 def _ratio(num, den) -> float | None:
@@ -177,6 +183,7 @@ def summarize(initial: dict, rec: dict) -> dict:
         "push_vel_tracking_error": float(vel_err[push].mean()) if push.any() else None,
         "push_foot_off_board_frac": _ratio((push & pushing_foot_off).sum(), push.sum()),
         "falls": int(ep["failed"].sum()),
+        "fall_causes": {c: int(n) for c, n in zip(FALL_CAUSES, ep["fall_causes"].sum(axis=0))},
         "detachments": int(ep["detached"].sum()),
         "mean_board_cycles": float(ep["cycles"].mean()),
         "mode_alignment": _ratio(glide_hits + push_hits, glide.sum() + push.sum()),

@@ -12,7 +12,8 @@ from state ``t`` to ``t + 1``:
   layer, the t-SNE input of Fig. 10);
 - outcome, state t + 1: ``actual_dynamics`` (``obs["dynamics"]``, before any auto-reset),
   ``reward`` (glide, push, sim2real), ``reward_terms`` (every weighted term, in
-  ``REWARD_TERMS`` order), ``done``, ``truncation``, ``phase`` and the glide/push
+  ``REWARD_TERMS`` order), ``done``, ``truncation``, ``failure_causes`` (0/1 in
+  ``FAILURE_METRICS`` order), ``phase`` and the glide/push
   indicators, and the SimFrame-like pose: ``qpos``, ``base_pos``, ``base_quat``,
   ``base_linvel_body``, ``deck_pos``, ``deck_quat``, ``q``, ``qd``, ``tau``, contacts
   ``foot_board_contact``, ``foot_ground_contact``, ``wheel_contact``;
@@ -44,12 +45,15 @@ from dhal_jax.config_utils import fields_dict
 from dhal_jax.envs import make
 from dhal_jax.envs.math import quat_rotate_inverse
 from dhal_jax.envs.rewards import TERM_WEIGHTS
+from dhal_jax.envs.termination import CAUSES
 from dhal_jax.models.automaton import select_mode
 from dhal_jax.models.networks import DHALNetwork
 
 
 #: Order of the last axis of ``reward_terms``.
 REWARD_TERMS = tuple(TERM_WEIGHTS)
+#: Order of the last axis of ``failure_causes``: the termination causes, then a non-finite state.
+FAILURE_METRICS = tuple(f"termination/{c}" for c in CAUSES) + ("nan_reset",)
 
 
 class PushOverride(NamedTuple):
@@ -109,6 +113,7 @@ def _record(state, nxt, action, info, extras, t, dt) -> dict:
         "reward": jnp.stack([nxt.reward[g] for g in learner_lib.REWARD_GROUPS], axis=-1),
         "reward_terms": jnp.stack([nxt.metrics[k] for k in REWARD_TERMS], axis=-1),
         "done": nxt.done, "truncation": nxt.info["truncation"],
+        "failure_causes": jnp.stack([nxt.metrics[k] for k in FAILURE_METRICS], axis=-1),
     }
     rec.update(extras)
     return rec

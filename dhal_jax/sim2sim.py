@@ -30,7 +30,7 @@ from dhal_jax.envs.phase import phase_init, phase_step, phase_value
 from dhal_jax.envs.randomization import rolling_friction_force, sample_dr
 from dhal_jax.envs.sim import SceneIndex, load_scene
 from dhal_jax.envs.skateboard import RESET_KEYS
-from dhal_jax.envs.termination import check_termination
+from dhal_jax.envs.termination import CAUSES, termination_causes
 from dhal_jax.envs.types import SimFrame
 from dhal_jax.eval import DEFAULT_COMMAND, parser, run_cli, scenario_config, summarize
 from dhal_jax.learner import act
@@ -101,7 +101,7 @@ def _observe(cfg, sim, contacts, phase, command, last_action, dr, key, history):
     history = fill_history(frame, cfg.history_len) if history is None else push_history(history, frame)
     obs = {"actor": history, "critic": critic_obs(sim, command, last_action, pv, contacts, dr, phase),
            "dynamics": jnp.concatenate([clean_frame(sim, pv), contacts.free_feet])}
-    return obs, contacts, check_termination(sim, cfg)
+    return obs, contacts, termination_causes(sim, cfg)
 
 
 @functools.lru_cache(maxsize=8)
@@ -173,9 +173,10 @@ def run_episode(world: CWorld, params, learner_config, key, num_steps: int) -> d
         sim = world.step(prev_target, target, int(dr.delay_substeps), rolling, dr.rolling_force, kick)
         finite = all(np.all(np.isfinite(x)) for x in jax.tree.leaves(sim))
         phase = phase_fn(phase, command)
-        obs, contacts, failed = step_obs(sim, contacts, phase, command, jnp.asarray(action, jnp.float32),
+        obs, contacts, causes = step_obs(sim, contacts, phase, command, jnp.asarray(action, jnp.float32),
                                          dr, k_obs, obs["actor"])
-        failed = bool(failed) or not finite
+        causes = [finite and bool(causes[c]) for c in CAUSES] + [not finite]
+        failed = any(causes)
         timeout = t + 1 >= num_steps
         rows.append({
             "time": (t + 1) * cfg.control_dt, "base_pos": sim.base_pos,
@@ -185,7 +186,8 @@ def run_episode(world: CWorld, params, learner_config, key, num_steps: int) -> d
             "mode_probs": np.asarray(info["mode_probs"]),
             "foot_board_contact": np.asarray(contacts.on_board),
             "foot_ground_contact": np.asarray(contacts.ground),
-            "done": float(failed or timeout), "truncation": float(timeout and not failed)})
+            "done": float(failed or timeout), "truncation": float(timeout and not failed),
+            "failure_causes": np.asarray(causes, np.float32)})
         if failed:
             break
     rows += [dict(rows[-1], time=(t + 1) * cfg.control_dt) for t in range(len(rows), num_steps)]

@@ -24,7 +24,9 @@ A run directory holds ``config.json`` (resolved config), ``checkpoints/<iteratio
 ``env_steps_per_s`` and ``seconds`` (host-side, per chunk), ``reward/<group>`` and
 ``reward/total`` (mean per env step), every env metric (``glide/<term>``, ``push/<term>``,
 ``sim2real/<term>``, ``phase``, indicators; mean per step), ``nan_reset`` (env resets after
-NaN in the iteration), ``learner/<name>`` (from ``learner.update``: ``policy_loss``,
+NaN in the iteration), ``termination/<cause>`` (episodes failed by ``trunk_tilt``,
+``board_tilt`` or ``yaw_diff`` in the iteration; one failure can have several causes),
+``learner/<name>`` (from ``learner.update``: ``policy_loss``,
 ``value_loss/<critic>``, ``entropy``, ``approx_kl``, ``clip_fraction``, ``lr``,
 ``dynamics/{mse,bce,kl}``, ``mode_entropy``, ``mode_usage/<k>``),
 ``episode/count`` and, when episodes ended in the iteration, ``episode/return_<group>``,
@@ -305,9 +307,10 @@ def rollout_step(params, k_roll, env_ids, env, lcfg, carry, t):
     ep_ret = ep_ret + reward
     ep_len = ep_len + 1.0
     metrics = {f"reward/{g}": jnp.mean(nxt.reward[g]) for g in GROUPS}
-    metrics.update({k: jnp.mean(v) for k, v in nxt.metrics.items() if k not in ("nan_reset", "episode_length")})
-    sums = {"nan_reset": jnp.sum(nxt.metrics["nan_reset"]), "episode/count": jnp.sum(done),
-            "episode/length_sum": jnp.sum(ep_len * done)}
+    counted = {k for k in nxt.metrics if k == "nan_reset" or k.startswith("termination/")}
+    metrics.update({k: jnp.mean(v) for k, v in nxt.metrics.items() if k not in counted | {"episode_length"}})
+    sums = {k: jnp.sum(nxt.metrics[k]) for k in counted}
+    sums.update({"episode/count": jnp.sum(done), "episode/length_sum": jnp.sum(ep_len * done)})
     sums.update({f"episode/return_{g}_sum": jnp.sum(ep_ret[:, i] * done) for i, g in enumerate(GROUPS)})
     out = dict(obs=obs, action=info["raw_action"], mode=info["mode"], log_prob=info["log_prob"],
                value=info["values"],
@@ -468,7 +471,7 @@ def chunk_records(metrics: dict, first_iteration: int, cfg: TrainConfig, seconds
         returns = {g: m.pop(f"episode/return_{g}_sum") for g in GROUPS}
         rec.update(m)
         rec["reward/total"] = sum(m[f"reward/{g}"] for g in GROUPS)
-        rec["nan_reset"] = int(m["nan_reset"])
+        rec.update({k: int(v) for k, v in m.items() if k == "nan_reset" or k.startswith("termination/")})
         rec["episode/count"] = int(count)
         if count > 0:
             for g in GROUPS:

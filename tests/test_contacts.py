@@ -8,12 +8,13 @@ import pytest
 from dhal_jax.envs.config import EnvConfig
 from dhal_jax.envs.contacts import contacts_init, detect_contacts
 from dhal_jax.envs.math import quat_rotate
-from dhal_jax.envs.termination import check_termination
+from dhal_jax.envs.termination import CAUSES, check_termination, termination_causes
 from sim_frames import glide_frame, quat
 
 CFG = EnvConfig()
 detect = jax.jit(lambda sim, prev: detect_contacts(sim, prev, CFG))
 terminated = jax.jit(lambda sim: check_termination(sim, CFG))
+causes = jax.jit(lambda sim: termination_causes(sim, CFG))
 
 
 def _offset_feet(sim, offsets):
@@ -73,20 +74,21 @@ def test_free_feet_or_with_previous_step_without_latching():
     np.testing.assert_array_equal(detect(both, contacts_init()).free_feet, [0, 1, 0])
 
 
-@pytest.mark.parametrize("field,angles,expected", [
-    ("base_quat", (1.29, 0.0, 0.0), False),
-    ("base_quat", (-1.31, 0.0, 0.0), True),
-    ("base_quat", (0.0, 1.29, 0.0), False),
-    ("base_quat", (0.0, -1.31, 0.0), True),
-    ("deck_quat", (1.19, 0.0, 0.0), False),
-    ("deck_quat", (1.21, 0.0, 0.0), True),
-    ("deck_quat", (0.0, -1.21, 0.0), True),
-    ("deck_quat", (0.0, 0.0, 0.79), False),
-    ("deck_quat", (0.0, 0.0, -0.81), True),
+@pytest.mark.parametrize("field,angles,cause", [
+    ("base_quat", (1.29, 0.0, 0.0), None),
+    ("base_quat", (-1.31, 0.0, 0.0), "trunk_tilt"),
+    ("base_quat", (0.0, 1.29, 0.0), None),
+    ("base_quat", (0.0, -1.31, 0.0), "trunk_tilt"),
+    ("deck_quat", (1.19, 0.0, 0.0), None),
+    ("deck_quat", (1.21, 0.0, 0.0), "board_tilt"),
+    ("deck_quat", (0.0, -1.21, 0.0), "board_tilt"),
+    ("deck_quat", (0.0, 0.0, 0.79), None),
+    ("deck_quat", (0.0, 0.0, -0.81), "yaw_diff"),
 ])
-def test_termination_thresholds(field, angles, expected):
+def test_termination_thresholds(field, angles, cause):
     sim = glide_frame(**{field: quat(*angles)})
-    assert bool(terminated(sim)) is expected
+    assert bool(terminated(sim)) is (cause is not None)
+    assert {k: bool(v) for k, v in causes(sim).items()} == {c: c == cause for c in CAUSES}
 
 
 def test_termination_yaw_difference_wraps():

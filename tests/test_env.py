@@ -14,6 +14,8 @@ from dhal_jax.envs.config import EnvConfig
 from dhal_jax.envs.observations import CLEAN_SLICES, CRITIC_SLICES, FRAME_SLICES
 from dhal_jax.envs.randomization import DRParams
 from dhal_jax.envs.skateboard import SkateboardEnv
+from dhal_jax.envs.termination import CAUSES
+from sim_frames import quat
 
 N_RESET = 16
 GLIDE_ACTION = (robot.GLIDE_POSE - robot.DEFAULT_POSE) / robot.ACTION_SCALE
@@ -72,7 +74,8 @@ def test_reset_and_step_match_obs_spec(env, pair, step_fn):
     same = jax.tree.map(lambda a, b: a.shape == b.shape and a.dtype == b.dtype, pair, out)
     assert jax.tree.structure(pair) == jax.tree.structure(out) and all(jax.tree.leaves(same))
     for name in ("glide/feet_on_board", "push/lin_vel", "sim2real/torques", "phase", "nan_reset",
-                 "episode_length", "glide_indicator", "push_indicator"):
+                 "episode_length", "glide_indicator", "push_indicator", "termination/trunk_tilt",
+                 "termination/board_tilt", "termination/yaw_diff"):
         assert name in out.metrics
     assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(out.obs))
 
@@ -145,6 +148,8 @@ def test_nan_in_one_env_resets_only_that_env(pair, step_fn):
     np.testing.assert_array_equal(np.asarray(out.info["step"]), [0, 1])
     for group, reward in out.reward.items():     # the blown-up step earns nothing
         assert float(reward[0]) == 0.0, group
+    for cause in CAUSES:                         # a blown-up step is no tilt failure
+        assert float(out.metrics[f"termination/{cause}"][0]) == 0.0, cause
     for tree in (out.obs, out.reward, out.metrics, out.info["terminal_critic"]):
         assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(tree))
     assert np.isfinite(np.asarray(out.pipeline_state.qvel)).all()
@@ -266,3 +271,16 @@ def test_bench_cli_rejects_bad_arguments(capsys):
     assert "solver_iterations must be >= 1" in capsys.readouterr().err
     assert bench.main(["env", "--envs", "1", "--steps", "1", "wheels=9"]) == 2
     assert "unknown key 'wheels'" in capsys.readouterr().err
+
+
+def test_failure_reports_its_cause(env, pair, step_fn):
+    """Env 0 rolled 1.4 rad (robot and the board on its FL ball joint, lifted clear of the
+    ground): a trunk- and board-tilt failure, headings still equal; env 1 runs on."""
+    r = env.idx.root_qpos
+    qpos = pair.pipeline_state.qpos.at[0, r + 2].add(0.5).at[0, r + 3:r + 7].set(quat(1.4, 0.0, 0.0))
+    out = step_fn(pair.replace(pipeline_state=pair.pipeline_state.replace(qpos=qpos)), jnp.zeros((2, 12)))
+    np.testing.assert_array_equal(np.asarray(out.done), [1.0, 0.0])
+    np.testing.assert_array_equal(np.asarray(out.info["truncation"]), [0.0, 0.0])
+    got = {c: np.asarray(out.metrics[f"termination/{c}"]).tolist() for c in CAUSES}
+    assert got == {"trunk_tilt": [1.0, 0.0], "board_tilt": [1.0, 0.0], "yaw_diff": [0.0, 0.0]}
+    assert float(out.metrics["nan_reset"][0]) == 0.0

@@ -36,7 +36,8 @@ def _records(length=200, distance=6.0, dt=0.05):
     ground = 1.0 - board
     ground[:, [1, 3]] = 0.0
     ground[push & (t % 50 < 10)] = 0.0      # the first 10 steps of a push: right feet in the air
-    rec = {"done": done, "truncation": done.copy(), "base_pos": pos, "foot_board_contact": board,
+    rec = {"done": done, "truncation": done.copy(), "failure_causes": np.zeros((length, 4), np.float32),
+           "base_pos": pos, "foot_board_contact": board,
            "foot_ground_contact": ground,
            "glide_indicator": (~push).astype(np.float32), "push_indicator": push.astype(np.float32),
            "base_linvel_body": vel, "command": command, "mode": np.where(push, 0, 2),
@@ -48,6 +49,7 @@ def test_ideal_episode_succeeds():
     initial, rec = _records()
     s = ev.summarize(initial, rec)
     assert s["success_rate"] == 1.0 and s["falls"] == 0 and s["episodes"] == 1
+    assert s["fall_causes"] == dict.fromkeys(ev.FALL_CAUSES, 0)
     assert s["mean_board_cycles"] == 1.0
     np.testing.assert_allclose(s["mean_distance"], 6.0 * 199 / 200, rtol=1e-5)   # last step is the reset
     assert s["glide_feet_on_board_frac"] == 1.0
@@ -71,9 +73,12 @@ def test_each_success_condition_is_required():
     assert ev.summarize(initial, rec)["success_rate"] == 0.0
     initial, rec = _records()
     rec["done"][0, 180] = 1.0                                          # failure before timeout
+    rec["failure_causes"][0, 180, ev.FALL_CAUSES.index("yaw_diff")] = 1.0
+    rec["failure_causes"][0, 199, ev.FALL_CAUSES.index("trunk_tilt")] = 1.0   # a later episode's
     rec["base_pos"][0, 180:] = 0.0                                     # reset pose after it
     s = ev.summarize(initial, rec)
     assert s["falls"] == 1 and s["success_rate"] == 0.0
+    assert s["fall_causes"] == {"trunk_tilt": 0, "board_tilt": 0, "yaw_diff": 1, "non_finite": 0}
     np.testing.assert_allclose(s["mean_distance"], 6.0 * 180 / 200, rtol=1e-5)
 
 

@@ -14,7 +14,8 @@ every ``cmd_resample_s`` a new command. Domain randomisation (``randomization.DR
 sampled at reset and kept in ``info["dr"]``) enters through a per-env ``mjx.Model``
 (``env_model``): friction of every contact pair, trunk mass and COM, servo gains.
 
-Episodes end on failure (``termination.check_termination``), on a non-finite physics state
+Episodes end on failure (``termination.termination_causes``, each cause reported as the
+0/1 metric ``termination/<cause>`` of the failing step), on a non-finite physics state
 (reset of that env only, ``metrics["nan_reset"]``; counted as a failure, since the
 policy's actions usually cause it), or on timeout (``info["truncation"]`` = 1: PPO
 bootstraps with ``info["terminal_critic"]``). Ended envs restart from a fresh ``reset``;
@@ -42,7 +43,7 @@ from dhal_jax.envs.phase import phase_init, phase_step, phase_value
 from dhal_jax.envs.randomization import rolling_friction_force, sample_dr
 from dhal_jax.envs.rewards import GROUPS, TERM_WEIGHTS, compute_rewards
 from dhal_jax.envs.sim import SceneIndex, body_linvel, load_scene, read_frame
-from dhal_jax.envs.termination import check_termination
+from dhal_jax.envs.termination import CAUSES, any_failure, termination_causes
 from dhal_jax.envs.types import ObsSpec, State
 
 #: Keyframes of mjcf/go1.xml used at reset, in this order (index 0 = glide).
@@ -138,10 +139,11 @@ class SkateboardEnv:
         dynamics = jnp.concatenate([clean_frame(sim, pv), contacts.free_feet])
         return actor, critic, dynamics
 
-    def _metrics(self, terms, phase, command, nan_reset, episode_length):
+    def _metrics(self, terms, phase, command, nan_reset, episode_length, causes):
         out = dict(terms)
         out.update(phase=phase_value(phase, command, self.config), glide_indicator=phase.glide,
                    push_indicator=phase.push, nan_reset=nan_reset, episode_length=episode_length)
+        out.update({f"termination/{c}": causes[c] for c in CAUSES})
         return {k: jnp.asarray(v, jnp.float32) for k, v in out.items()}
 
     # --- interface ---
@@ -179,7 +181,8 @@ class SkateboardEnv:
                 "target": target, "phase": phase, "contacts": contacts, "dr": dr, "sim": sim}
         return State(pipeline_state=d, obs={"actor": actor, "critic": critic, "dynamics": dynamics},
                      reward={g: zero for g in GROUPS}, done=zero,
-                     metrics=self._metrics(terms, phase, command, zero, info["step"].astype(jnp.float32)),
+                     metrics=self._metrics(terms, phase, command, zero, info["step"].astype(jnp.float32),
+                                           {c: zero for c in CAUSES}),
                      info=info)
 
     def step(self, state: State, action) -> State:
@@ -206,7 +209,8 @@ class SkateboardEnv:
                                         phase, command, cfg, cfg.rewards, cfg.control_dt)
         # a blown-up step earns nothing (its frame is the reset keyframe's, not the robot's)
         reward = {g: jnp.where(bad, 0.0, r) for g, r in reward.items()}
-        failed = check_termination(sim, cfg) | bad
+        causes = {c: v & ~bad for c, v in termination_causes(sim, cfg).items()}
+        failed = any_failure(causes) | bad
         timeout = step >= cfg.episode_steps
         done = failed | timeout
 
@@ -226,7 +230,7 @@ class SkateboardEnv:
         obs = {"actor": jnp.where(done, fresh.obs["actor"], actor),
                "critic": jnp.where(done, fresh.obs["critic"], critic), "dynamics": dynamics}
         metrics = self._metrics(terms, phase, info["command"], bad.astype(jnp.float32),
-                                step.astype(jnp.float32))
+                                step.astype(jnp.float32), causes)
         return State(pipeline_state=_select(done, fresh.pipeline_state, d), obs=obs,
                      reward={g: jnp.asarray(reward[g], jnp.float32) for g in GROUPS},
                      done=done.astype(jnp.float32), metrics=metrics, info=new_info)
