@@ -94,7 +94,7 @@ def apply_dr(model, base, idx: SceneIndex, dr) -> None:
 
 
 def _observe(cfg, sim, contacts, phase, command, last_action, dr, key, history):
-    """Contacts, observations and failure of a new SimFrame (the world's functions)."""
+    """Contacts, observations and failure causes of a new SimFrame (the world's functions)."""
     contacts = detect_contacts(sim, contacts, cfg)
     pv = phase_value(phase, command, cfg)
     frame = actor_frame(sim, command, last_action, pv, key, cfg)

@@ -8,12 +8,12 @@ import pytest
 from dhal_jax.envs.config import EnvConfig
 from dhal_jax.envs.contacts import contacts_init, detect_contacts
 from dhal_jax.envs.math import quat_rotate
-from dhal_jax.envs.termination import CAUSES, check_termination, termination_causes
+from dhal_jax.envs.termination import CAUSES, any_failure, termination_causes
 from sim_frames import glide_frame, quat
 
 CFG = EnvConfig()
 detect = jax.jit(lambda sim, prev: detect_contacts(sim, prev, CFG))
-terminated = jax.jit(lambda sim: check_termination(sim, CFG))
+terminated = jax.jit(lambda sim: any_failure(termination_causes(sim, CFG)))
 causes = jax.jit(lambda sim: termination_causes(sim, CFG))
 
 

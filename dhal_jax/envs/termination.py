@@ -27,8 +27,3 @@ def termination_causes(sim, cfg) -> dict:
 def any_failure(causes: dict):
     """True (scalar bool) when any of ``termination_causes``'s conditions holds."""
     return causes["trunk_tilt"] | causes["board_tilt"] | causes["yaw_diff"]
-
-
-def check_termination(sim, cfg):
-    """True (scalar bool) when ``sim`` is a failed state."""
-    return any_failure(termination_causes(sim, cfg))
