@@ -7,7 +7,9 @@ sensor noise on and a fixed command (default vx 1.0 m/s, yaw 0). Without ``--che
 evaluates the shipped policy (``dhal_jax/assets/policy/``). Scenarios (``SCENARIOS``) are env
 configs on top of the policy's training config, with its domain randomisation (masses, COM,
 friction, motor strength, delay) as trained and no random pushes except where the scenario
-sets them; ``--nominal`` turns the randomisation off (nominal robot and floor):
+sets them; ``--nominal`` turns the randomisation off (nominal robot and floor); trailing
+``env.KEY=VALUE`` arguments change the policy's env config under the scenario's settings
+(e.g. ``env.sim_dt=0.01 env.decimation=2``, a coarser world at the same control rate):
 
     ceramic      flat ground, the training config's friction range and rolling force
     carpet       flat, friction 2.0 and a 10 N rolling resistance on the deck (the paper's
@@ -93,6 +95,17 @@ def scenario_config(base, scenario: str, seconds=None, cycle_period=None, comman
         overrides.update(randomize_mass=False, randomize_com=False, randomize_motor_strength=False,
                          randomize_delay=False)
     return replace_checked(base, **overrides)
+
+
+def parse_env_overrides(items, base):
+    """``["env.rewards.lin_vel=2", "env.sim_dt=0.01"]`` -> the EnvConfig ``base`` with those
+    values (ConfigError naming a bad key, value or prefix)."""
+    from dhal_jax.train import apply_overrides, parse_overrides
+
+    overrides = parse_overrides(items)
+    for key in overrides:
+        check(key.startswith("env."), f"only env.KEY=VALUE overrides apply here, got {key!r}")
+    return apply_overrides(base, {k[len("env."):]: v for k, v in overrides.items()})
 
 
 def nominal(env_config):
@@ -243,6 +256,8 @@ def parser(prog: str = "python -m dhal_jax.eval") -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--seconds", type=float, default=None, help="episode length (default: training)")
     p.add_argument("--out", default=None, help="write the JSON here too")
+    p.add_argument("overrides", nargs="*", metavar="env.KEY=VALUE",
+                   help="change the policy's env config, e.g. env.sim_dt=0.01 env.decimation=2")
     return p
 
 
@@ -292,6 +307,7 @@ def run_cli(argv, arg_parser, evaluate_fn) -> int:
         scenarios = scenario_list(args.scenario)
         command = parse_command(args.command)
         policy = load_skateboard_policy(args.checkpoint, args.nominal)
+        policy = policy._replace(env_config=parse_env_overrides(args.overrides, policy.env_config))
         results = {}
         for s in scenarios:     # progress on stderr: a CPU evaluation takes minutes per scenario
             start = time.perf_counter()

@@ -173,6 +173,20 @@ def test_cli_bad_input_is_one_line(argv, message, capsys):
     assert err.startswith("error: ") and message in err and err.count("\n") == 1
 
 
+def test_env_overrides(policy, tmp_path, capsys):
+    cfg = ev.parse_env_overrides(["env.sim_dt=0.01", "env.decimation=2", "env.rewards.lin_vel=2"],
+                                 EnvConfig())
+    assert (cfg.sim_dt, cfg.decimation, cfg.rewards.lin_vel) == (0.01, 2, 2.0)
+    assert cfg.control_dt == EnvConfig().control_dt
+    run = save_fake_checkpoint(tmp_path / "run", *policy)
+    for bad, message in ((["env.nope=1"], "unknown key 'nope'"),
+                         (["learner.lr=1"], "only env.KEY=VALUE overrides"),
+                         (["env.decimation=zero"], "decimation")):
+        assert ev.main(["--checkpoint", str(run), "--scenario", "ceramic", *bad]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and message in err and err.count("\n") == 1, err
+
+
 def test_cli_corrupt_checkpoint(tmp_path, capsys):
     step = tmp_path / "run" / "checkpoints" / "1"
     (step / "meta").mkdir(parents=True)

@@ -122,7 +122,7 @@ def contact_map(d: mjx.Data, idx: SceneIndex) -> jnp.ndarray:
 def read_frame(d: mjx.Data, idx: SceneIndex) -> SimFrame:
     """The SimFrame of one env's ``mjx.Data`` (see ``envs/types.py``)."""
     forces = contact_map(d, idx) @ contact_normal_forces(d)
-    r, v = idx.root_qpos, idx.root_dof
+    v = idx.root_dof
     return SimFrame(
         base_pos=d.xpos[idx.trunk],
         base_quat=d.xquat[idx.trunk],

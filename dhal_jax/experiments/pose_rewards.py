@@ -27,7 +27,7 @@ import numpy as np
 from dhal_jax.config_utils import ConfigError, check, fields_dict, replace_checked
 from dhal_jax.envs import make, robot
 from dhal_jax.envs.config import EnvConfig
-from dhal_jax.eval import OneLineParser, parse_command, print_error, write_json
+from dhal_jax.eval import OneLineParser, parse_command, parse_env_overrides, print_error, write_json
 
 #: pose -> (glide_reset_fraction selecting its keyframe at reset, joint targets held)
 POSES = {"glide": (1.0, robot.GLIDE_POSE), "push": (0.0, robot.DEFAULT_POSE)}
@@ -73,16 +73,6 @@ def pose_rewards(pose: str, seconds: float = 4.0, command=(1.0, 0.0), seed: int 
     }
 
 
-def parse_env_overrides(items, base: EnvConfig = EnvConfig()) -> EnvConfig:
-    """``["env.rewards.lin_vel=2", "env.scene=slope"]`` -> ``base`` with those values."""
-    from dhal_jax.train import apply_overrides, parse_overrides
-
-    overrides = parse_overrides(items)
-    for key in overrides:
-        check(key.startswith("env."), f"only env.KEY=VALUE overrides apply here, got {key!r}")
-    return apply_overrides(base, {k[len("env."):]: v for k, v in overrides.items()})
-
-
 def main(argv=None) -> int:
     p = OneLineParser(prog="python -m dhal_jax.experiments.pose_rewards", description=__doc__.split("\n")[0])
     p.add_argument("--seconds", type=float, default=4.0)
@@ -92,7 +82,7 @@ def main(argv=None) -> int:
     try:
         args = p.parse_args(argv)
         command = parse_command(args.command)
-        env_config = parse_env_overrides(args.overrides)
+        env_config = parse_env_overrides(args.overrides, EnvConfig())
         results = {pose: pose_rewards(pose, args.seconds, command, args.seed, env_config) for pose in POSES}
     except ConfigError as err:
         return print_error(err)

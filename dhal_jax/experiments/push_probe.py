@@ -25,9 +25,9 @@ import numpy as np
 from dhal_jax.config_utils import check
 from dhal_jax.envs import robot
 from dhal_jax.eval import (DEFAULT_COMMAND, RIGHT_FEET, OneLineParser, alive_mask, cli_errors,
-                           load_skateboard_policy, parse_command, print_error, scenario_config, summarize,
-                           write_json)
-from dhal_jax.experiments.pose_rewards import hold_action, parse_env_overrides
+                           load_skateboard_policy, parse_command, parse_env_overrides, print_error,
+                           scenario_config, summarize, write_json)
+from dhal_jax.experiments.pose_rewards import hold_action
 from dhal_jax.rollout import REWARD_TERMS, PushOverride, cached_env, run_episodes
 
 _STAND = robot.DEFAULT_POSE[:3]                        # the reference's push pose of a right leg
