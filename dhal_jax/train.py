@@ -295,6 +295,11 @@ def _stack_groups(d: dict):
     return jnp.stack([d[g] for g in GROUPS], axis=-1)
 
 
+def is_count_metric(key: str) -> bool:
+    """Env metrics logged as counts per iteration (summed over envs and steps), not means."""
+    return key == "nan_reset" or key.startswith("termination/")
+
+
 def rollout_step(params, k_roll, env_ids, env, lcfg, carry, t):
     """One control step of all (local) envs: act, step, episode bookkeeping."""
     env_state, ep_ret, ep_len = carry
@@ -307,7 +312,7 @@ def rollout_step(params, k_roll, env_ids, env, lcfg, carry, t):
     ep_ret = ep_ret + reward
     ep_len = ep_len + 1.0
     metrics = {f"reward/{g}": jnp.mean(nxt.reward[g]) for g in GROUPS}
-    counted = {k for k in nxt.metrics if k == "nan_reset" or k.startswith("termination/")}
+    counted = {k for k in nxt.metrics if is_count_metric(k)}
     metrics.update({k: jnp.mean(v) for k, v in nxt.metrics.items() if k not in counted | {"episode_length"}})
     sums = {k: jnp.sum(nxt.metrics[k]) for k in counted}
     sums.update({"episode/count": jnp.sum(done), "episode/length_sum": jnp.sum(ep_len * done)})
@@ -471,7 +476,7 @@ def chunk_records(metrics: dict, first_iteration: int, cfg: TrainConfig, seconds
         returns = {g: m.pop(f"episode/return_{g}_sum") for g in GROUPS}
         rec.update(m)
         rec["reward/total"] = sum(m[f"reward/{g}"] for g in GROUPS)
-        rec.update({k: int(v) for k, v in m.items() if k == "nan_reset" or k.startswith("termination/")})
+        rec.update({k: int(v) for k, v in m.items() if is_count_metric(k)})
         rec["episode/count"] = int(count)
         if count > 0:
             for g in GROUPS:
