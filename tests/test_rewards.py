@@ -53,7 +53,7 @@ def test_term_names_and_weights_match_the_appendix():
         "glide/joint_pos": 1.2, "glide/hip_pos": 1.2,
         "push/lin_vel": 1.6, "push/ang_vel": 0.8, "push/hip_pos": 0.6, "push/orientation": -2.0,
         # our experiment switches, off by default (not in the table)
-        "push/feet_ground": 0.0, "push/stance": 0.0, "push/feet_distance": 0.0,
+        "push/feet_ground": 0.0, "push/stance": 0.0, "push/feet_distance": 0.0, "push/joint_pos": 0.0,
         "sim2real/wheel_contact": 0.8, "sim2real/board_height": 1.0, "sim2real/joint_acc": -2.5e-7,
         "sim2real/collisions": -1.0, "sim2real/action_rate": -0.22, "sim2real/delta_torques": -1.0e-7,
         "sim2real/torques": -1.0e-5, "sim2real/lin_vel_z": -0.1, "sim2real/ang_vel_xy": -0.01,
@@ -273,3 +273,22 @@ def test_push_feet_distance_falls_off_with_lateral_and_height_error():
     assert value(glide_frame()) == pytest.approx(on_deck, rel=1e-4)
     assert value(_pushing_feet_at(lateral=robot.PUSH_FOOT_LATERAL - 0.1)) == pytest.approx(np.exp(-0.6), rel=1e-4)
     assert value(_pushing_feet_at(height=robot.FOOT_RADIUS + 0.05)) == pytest.approx(np.exp(-0.3), rel=1e-4)
+
+
+def test_push_joint_pos_pulls_every_joint_to_the_push_pose():
+    """Optional mirror of glide/joint_pos: 1 in the push (default) pose, exp(-err^2) off it."""
+    weights = dataclasses.replace(W, push_joint_pos=0.8)
+
+    def value(q):
+        sim = glide_frame(q=jnp.asarray(q))
+        _, t = compute_rewards(sim, sim, ZERO_ACTION, ZERO_ACTION, _flags((1, 1, 1, 1)), PHASE, COMMAND,
+                               EnvConfig(), weights, DT)
+        return float(t["push/joint_pos"]) / (0.8 * PUSH * DT)
+
+    assert value(robot.DEFAULT_POSE) == pytest.approx(1.0, rel=1e-5)
+    off = robot.DEFAULT_POSE.copy()
+    off[robot.LEGS.index("FR") * 3 + 2] += 0.5          # FR calf 0.5 rad off: a stroke's swing
+    assert value(off) == pytest.approx(np.exp(-0.25), rel=1e-5)
+    glide = np.sum((robot.GLIDE_POSE - robot.DEFAULT_POSE) ** 2)
+    assert value(robot.GLIDE_POSE) == pytest.approx(np.exp(-glide), rel=1e-4)
+    assert rewards(glide_frame())[1]["push/joint_pos"] == 0.0      # weight 0 by default

@@ -30,6 +30,7 @@ class RewardWeights:
     push_feet_ground: float = 0.0   # not in the paper's table (module docstring)
     push_stance: float = 0.0        # not in the paper's table: both FR and RR on the ground
     push_feet_distance: float = 0.0  # not in the paper's table: FR, RR towards the ground beside the deck
+    push_joint_pos: float = 0.0     # not in the paper's table: all joints towards the push (default) pose
     # sim2real critic
     wheel_contact: float = 0.8
     board_height: float = 1.0

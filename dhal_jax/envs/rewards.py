@@ -30,7 +30,11 @@ mirror of glide/feet_distance: exp(-3 sum_{FR, RR} ||(d_y, d_z)||), where d_y is
 deck-frame lateral offset from its spot beside the deck (its marker + ``PUSH_FOOT_LATERAL``,
 where the push keyframe puts it) and d_z its height above flat ground. It leaves the stroke
 direction (deck x) free and gives a dense pull towards the stance that the sparse contact
-terms pay for only once it is reached.
+terms pay for only once it is reached. ``push/joint_pos`` (``env.rewards.push_joint_pos``,
+weight 0) is the push-phase mirror of glide/joint_pos: exp(-sum (q - q_default)^2) over all 12
+joints, q_default being the push pose (DHAL_FACTS: the default pose *is* the push pose, to
+which the paper's push/hip_pos already pulls the hips); it pulls the whole body - right legs
+extended to the ground, left legs crouched on the deck - towards the stance at once.
 """
 
 import jax.numpy as jnp
@@ -67,6 +71,7 @@ TERM_WEIGHTS = {
     "push/feet_ground": "push_feet_ground",
     "push/stance": "push_stance",
     "push/feet_distance": "push_feet_distance",
+    "push/joint_pos": "push_joint_pos",
     "sim2real/wheel_contact": "wheel_contact",
     "sim2real/board_height": "board_height",
     "sim2real/joint_acc": "joint_acc",
@@ -138,6 +143,7 @@ def push_expressions(sim, command, contacts):
         "push/lin_vel": jnp.exp(-((command[0] - v_body[0]) ** 2) / LIN_VEL_SIGMA),
         "push/ang_vel": jnp.exp(-((command[2] - sim.base_angvel[2]) ** 2) / YAW_SIGMA),
         "push/hip_pos": jnp.exp(-_hip_error(sim.q, jnp.asarray(robot.DEFAULT_POSE))),
+        "push/joint_pos": jnp.exp(-jnp.sum((sim.q - jnp.asarray(robot.DEFAULT_POSE)) ** 2)),
         "push/orientation": jnp.sum(gravity[:2] ** 2),
     }
 
