@@ -23,6 +23,9 @@ def test_variant_targets_the_named_legs_only():
     np.testing.assert_allclose(targets[FR], [robot.DEFAULT_POSE[0], 0.6, -2.55], atol=1e-6)
     both = np.array(pp.variant_override("right_stand").mask)
     assert both[FR].all() and both[6:9].all() and not both[3:6].any() and not both[9:].any()
+    whole = pp.variant_override("push_pose")              # the keyframe: every joint, action 0
+    assert all(whole.mask)
+    np.testing.assert_allclose(whole.value, 0.0, atol=1e-6)
 
 
 def test_override_applies_in_push_steps_only():

@@ -38,6 +38,8 @@ VARIANTS = {
     "FR_stand": {"FR": _STAND},
     "right_stand": {"FR": _STAND, "RR": _STAND},
     "FR_fold": {"FR": _FOLD},
+    # the whole push keyframe: left legs too (the pose push/joint_pos pulls towards)
+    "push_pose": {leg: robot.DEFAULT_POSE[3 * i:3 * i + 3] for i, leg in enumerate(robot.LEGS)},
 }
 
 
