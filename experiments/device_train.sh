@@ -7,7 +7,8 @@
 #   bash experiments/device_train.sh start  NAME TRAIN_SECONDS WAIT_SECONDS [key=value ...]
 #   bash experiments/device_train.sh watch  NAME WAIT_SECONDS
 #   bash experiments/device_train.sh finish NAME            # waits for the trainer to stop
-# `start` resumes runs/NAME from carried/NAME.tgz when present. TRAIN_SECONDS bounds the
+# `start` resumes runs/NAME from carried/NAME.tgz when present, or runs/NAME itself when
+# an earlier command on the same warm machine left it. TRAIN_SECONDS bounds the
 # trainer's wall clock (SIGINT: the running chunk finishes and is checkpointed; periodic
 # checkpoints every 20 iterations in case the machine is taken back). With WAIT_SECONDS above
 # TRAIN_SECONDS (e.g. `start NAME 500 570 ...`), `start` alone trains, waits for the trainer
@@ -51,6 +52,8 @@ case "$cmd" in
     mkdir -p runs
     if [ -f "carried/$name.tgz" ]; then
       tar xzf "carried/$name.tgz" -C runs
+      args=(--resume "$run" "$@")
+    elif [ -f "$run/config.json" ]; then   # a second chunk on the same warm machine
       args=(--resume "$run" "$@")
     else
       args=(--preset paper --out "$run" keep_checkpoints=2 checkpoint_every=20 checkpoint_env_state=false "$@")
