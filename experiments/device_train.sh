@@ -10,7 +10,7 @@
 # `start` resumes runs/NAME from carried/NAME.tgz when present, or runs/NAME itself when
 # an earlier command on the same warm machine left it. TRAIN_SECONDS bounds the
 # trainer's wall clock (SIGINT: the running chunk finishes and is checkpointed; periodic
-# checkpoints every 20 iterations in case the machine is taken back). With WAIT_SECONDS above
+# checkpoints every 50 iterations in case the machine is taken back). With WAIT_SECONDS above
 # TRAIN_SECONDS (e.g. `start NAME 500 570 ...`), `start` alone trains, waits for the trainer
 # to stop and packs it: one command, no `finish` needed.
 set -u
@@ -56,7 +56,7 @@ case "$cmd" in
     elif [ -f "$run/config.json" ]; then   # a second chunk on the same warm machine
       args=(--resume "$run" "$@")
     else
-      args=(--preset paper --out "$run" keep_checkpoints=2 checkpoint_every=20 checkpoint_env_state=false "$@")
+      args=(--preset paper --out "$run" keep_checkpoints=2 checkpoint_every=50 checkpoint_env_state=false "$@")
     fi
     setsid nohup timeout --signal=INT "$train_seconds" python3 -m dhal_jax.train "${args[@]}" \
       >>"$log" 2>&1 </dev/null &
