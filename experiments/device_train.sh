@@ -50,10 +50,8 @@ case "$cmd" in
     train_seconds=$1; wait_seconds=$2; shift 2
     . experiments/device_setup.sh || exit 1
     mkdir -p runs
-    if [ -f "carried/$name.tgz" ]; then
-      tar xzf "carried/$name.tgz" -C runs
-      args=(--resume "$run" "$@")
-    elif [ -f "$run/config.json" ]; then   # a second chunk on the same warm machine
+    [ -f "carried/$name.tgz" ] && tar xzf "carried/$name.tgz" -C runs
+    if [ -f "$run/config.json" ]; then      # carried in, or left by an earlier command here
       args=(--resume "$run" "$@")
     else
       args=(--preset paper --out "$run" keep_checkpoints=2 checkpoint_every=50 checkpoint_env_state=false "$@")

@@ -94,8 +94,12 @@ def contact_number(contacts):
     return 2.0 * r_skateb - p_ground
 
 
+def _joint_error(q, pose):
+    return jnp.sum((q - pose) ** 2)
+
+
 def _hip_error(q, pose):
-    return jnp.sum((q[robot.HIP_IDX] - pose[robot.HIP_IDX]) ** 2)
+    return _joint_error(q[robot.HIP_IDX], pose[robot.HIP_IDX])
 
 
 def glide_expressions(sim, contacts):
@@ -107,7 +111,7 @@ def glide_expressions(sim, contacts):
         "glide/feet_on_board": jnp.sum(contacts.on_board),
         "glide/contact_num": contact_number(contacts),
         "glide/feet_distance": jnp.exp(-FEET_DISTANCE_SCALE * jnp.sum(dist)),
-        "glide/joint_pos": jnp.exp(-jnp.sum((sim.q - glide_pose) ** 2)),
+        "glide/joint_pos": jnp.exp(-_joint_error(sim.q, glide_pose)),
         "glide/hip_pos": jnp.exp(-_hip_error(sim.q, glide_pose)),
     }
 
@@ -136,14 +140,15 @@ def push_expressions(sim, command, contacts):
     """Unweighted push-critic expressions (Table II, plus the optional terms above)."""
     v_body = quat_rotate_inverse(sim.base_quat, sim.base_linvel)
     gravity = projected_gravity(sim.base_quat)
+    push_pose = jnp.asarray(robot.DEFAULT_POSE)
     return {
         "push/feet_ground": pushing_feet_on_ground(contacts),
         "push/stance": jnp.min(_pushing_feet_down(contacts)),
         "push/feet_distance": push_feet_distance(sim),
         "push/lin_vel": jnp.exp(-((command[0] - v_body[0]) ** 2) / LIN_VEL_SIGMA),
         "push/ang_vel": jnp.exp(-((command[2] - sim.base_angvel[2]) ** 2) / YAW_SIGMA),
-        "push/hip_pos": jnp.exp(-_hip_error(sim.q, jnp.asarray(robot.DEFAULT_POSE))),
-        "push/joint_pos": jnp.exp(-jnp.sum((sim.q - jnp.asarray(robot.DEFAULT_POSE)) ** 2)),
+        "push/hip_pos": jnp.exp(-_hip_error(sim.q, push_pose)),
+        "push/joint_pos": jnp.exp(-_joint_error(sim.q, push_pose)),
         "push/orientation": jnp.sum(gravity[:2] ** 2),
     }
 
