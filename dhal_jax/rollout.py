@@ -9,7 +9,8 @@ from state ``t`` to ``t + 1``:
 - decision at state t: ``command``, ``mode``, ``mode_probs``, ``latent``, ``action``,
   ``predicted_dynamics`` (the selected mode's decoder on its encoder mean: next clean frame
   33 + free-foot contact probabilities 3, paper Eqs. 6-7), ``hidden`` (actor's last hidden
-  layer, the t-SNE input of Fig. 10);
+  layer, the t-SNE input of Fig. 10); with ``record_history``, also ``history`` (the actor's
+  observation window, (history, frame) per step: the automaton's input);
 - outcome, state t + 1: ``actual_dynamics`` (``obs["dynamics"]``, before any auto-reset),
   ``reward`` (glide, push, sim2real), ``reward_terms`` (every weighted term, in
   ``REWARD_TERMS`` order), ``done``, ``truncation``, ``failure_causes`` (0/1 in
@@ -119,35 +120,38 @@ def _record(state, nxt, action, info, extras, t, dt) -> dict:
     return rec
 
 
-def _scan_step(env, cfg, override, params, carry, t):
+def _scan_step(env, cfg, override, record_history, params, carry, t):
     state, key = carry
     obs = {"actor": state.obs["actor"], "critic": state.obs["critic"]}
     action, info = learner_lib.act(params, obs, key, cfg, deterministic=True)
     action = apply_push_override(action, state.info["phase"].push, override)
     extras = policy_extras(params, cfg, obs, info["mode"])
+    if record_history:
+        extras["history"] = obs["actor"]
     nxt = jax.vmap(env.step)(state, action)
     rec = _record(state, nxt, action, info, extras, t, env.config.control_dt)
     return (nxt, key), rec
 
 
-def _rollout(env, cfg, num_envs, num_steps, override, params, key):
+def _rollout(env, cfg, num_envs, num_steps, override, record_history, params, key):
     state = jax.vmap(env.reset)(jax.random.split(key, num_envs))
     initial = {"base_pos": state.info["sim"].base_pos, "qpos": state.pipeline_state.qpos,
                "sim": state.info["sim"]}
-    step = functools.partial(_scan_step, env, cfg, override, params)
+    step = functools.partial(_scan_step, env, cfg, override, record_history, params)
     _, recs = jax.lax.scan(step, (state, key), jnp.arange(num_steps))
     recs = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), recs)   # (N, T, ...)
     return initial, recs
 
 
 @functools.lru_cache(maxsize=16)
-def compiled_rollout(env, cfg, num_envs: int, num_steps: int, override: Optional[PushOverride] = None):
+def compiled_rollout(env, cfg, num_envs: int, num_steps: int, override: Optional[PushOverride] = None,
+                     record_history: bool = False):
     """The jitted ``(params, key) -> (initial, records)`` for one env/learner/size (cached)."""
-    return jax.jit(functools.partial(_rollout, env, cfg, num_envs, num_steps, override))
+    return jax.jit(functools.partial(_rollout, env, cfg, num_envs, num_steps, override, record_history))
 
 
 def run_rollout(env, params, cfg, key, num_envs: int = 1, num_steps: int | None = None,
-                push_override: Optional[PushOverride] = None):
+                push_override: Optional[PushOverride] = None, record_history: bool = False):
     """Deterministic rollout (module docstring); returns ``(initial, records)`` of numpy arrays."""
     if num_steps is None:
         num_steps = env.config.episode_steps
@@ -158,7 +162,7 @@ def run_rollout(env, params, cfg, key, num_envs: int = 1, num_steps: int | None 
     # Same avals and uncommitted placement for fresh and restored parameters: one compile.
     params = jax.tree.map(lambda x: jnp.asarray(np.asarray(x, np.float32)), params)
     key = jnp.asarray(np.asarray(key))
-    fn = compiled_rollout(env, cfg, int(num_envs), int(num_steps), push_override)
+    fn = compiled_rollout(env, cfg, int(num_envs), int(num_steps), push_override, bool(record_history))
     return jax.device_get(fn(params, key))
 
 
@@ -167,17 +171,17 @@ CPU_MAX_BATCH = 32
 
 
 def run_episodes(env, params, cfg, key, num_envs: int, num_steps: int | None = None, max_batch=None,
-                 push_override: Optional[PushOverride] = None):
+                 push_override: Optional[PushOverride] = None, record_history: bool = False):
     """``run_rollout`` of ``num_envs`` envs in batches of at most ``max_batch`` (default: all at
     once on accelerators, ``CPU_MAX_BATCH`` on CPU); one batch uses ``key`` itself, batch ``i``
     of several ``fold_in(key, i)``. Returns the concatenated ``(initial, records)``."""
     if max_batch is None:
         max_batch = CPU_MAX_BATCH if jax.default_backend() == "cpu" else num_envs
     if num_envs <= max_batch:
-        return run_rollout(env, params, cfg, key, num_envs, num_steps, push_override)
+        return run_rollout(env, params, cfg, key, num_envs, num_steps, push_override, record_history)
     batches = -(-num_envs // max_batch)
     size = -(-num_envs // batches)            # equal batches: one compiled size
-    parts = [run_rollout(env, params, cfg, jax.random.fold_in(key, i), size, num_steps, push_override)
+    parts = [run_rollout(env, params, cfg, jax.random.fold_in(key, i), size, num_steps, push_override, record_history)
              for i in range(batches)]
     return jax.tree.map(lambda *xs: np.concatenate(xs, axis=0)[:num_envs], *parts)
 

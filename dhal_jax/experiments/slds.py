@@ -126,24 +126,31 @@ def obs_spec(cfg: SLDSConfig) -> ObsSpec:
     return ObsSpec(history=cfg.history, frame=STATE_DIM + 1, critic=1, dynamics=STATE_DIM, contacts=0, action=1)
 
 
-def fit(key, hist, target, lcfg: learner.LearnerConfig, cfg: SLDSConfig) -> learner.Params:
-    """Adam (cosine-decayed learning rate) on ``learner.dynamics_loss`` over random minibatches (one lax.scan)."""
-    init_key, train_key = jax.random.split(key)
-    params = learner.init_learner(init_key, obs_spec(cfg), lcfg).params
-    tx = optax.adam(optax.cosine_decay_schedule(cfg.learning_rate, cfg.steps))
+def fit_dynamics(params: learner.Params, key, hist, target, lcfg: learner.LearnerConfig, steps: int,
+                 batch_size: int, tx: optax.GradientTransformation) -> learner.Params:
+    """``params`` with the automaton + K VAEs fitted by ``tx`` on ``learner.dynamics_loss``
+    alone, over ``steps`` random minibatches of (history window, dynamics target) pairs (one
+    lax.scan). Shared with ``mode_fit`` (the skateboard's dynamics)."""
     hist, target = jnp.asarray(hist), jnp.asarray(target)
 
     def step(carry, step_key):
         params, opt_state = carry
         idx_key, loss_key = jax.random.split(step_key)
-        idx = jax.random.randint(idx_key, (cfg.batch_size,), 0, hist.shape[0])
+        idx = jax.random.randint(idx_key, (batch_size,), 0, hist.shape[0])
         grads, _ = jax.grad(learner.dynamics_loss, has_aux=True)(params, hist[idx], target[idx], loss_key, lcfg)
         updates, opt_state = tx.update(grads.network, opt_state)
         return (params.replace(network=optax.apply_updates(params.network, updates)), opt_state), None
 
-    (params, _), _ = jax.lax.scan(step, (params, tx.init(params.network)),
-                                  jax.random.split(train_key, cfg.steps))
+    (params, _), _ = jax.lax.scan(step, (params, tx.init(params.network)), jax.random.split(key, steps))
     return params
+
+
+def fit(key, hist, target, lcfg: learner.LearnerConfig, cfg: SLDSConfig) -> learner.Params:
+    """Fresh networks, Adam (cosine-decayed learning rate) on the dynamics loss (``fit_dynamics``)."""
+    init_key, train_key = jax.random.split(key)
+    params = learner.init_learner(init_key, obs_spec(cfg), lcfg).params
+    tx = optax.adam(optax.cosine_decay_schedule(cfg.learning_rate, cfg.steps))
+    return fit_dynamics(params, train_key, hist, target, lcfg, cfg.steps, cfg.batch_size, tx)
 
 
 def fit_best(key, hist, target, lcfg: learner.LearnerConfig, cfg: SLDSConfig) -> learner.Params:
