@@ -33,6 +33,7 @@ cycles. Bad input prints one ``error: ...`` line and exits with status 2.
 """
 
 import argparse
+import functools
 import json
 import sys
 import time
@@ -299,27 +300,39 @@ def write_json(results: dict, out) -> None:
         path.write_text(text + "\n")
 
 
-def run_cli(argv, arg_parser, evaluate_fn) -> int:
-    """Parse ``argv``, evaluate every scenario with ``evaluate_fn`` (MJX or C MuJoCo), print
-    and write the JSON; bad input prints one line and returns 2."""
+def json_main(argv, arg_parser, compute) -> int:
+    """Parse ``argv`` with ``arg_parser``, run ``compute(args)`` and print the JSON it returns
+    (and write it to ``args.out``); bad input prints one line and returns 2. The frame of
+    every JSON tool (eval, sim2sim, the experiments)."""
     try:
         args = arg_parser.parse_args(argv)
-        scenarios = scenario_list(args.scenario)
-        command = parse_command(args.command)
-        policy = load_skateboard_policy(args.checkpoint, args.nominal)
-        policy = policy._replace(env_config=parse_env_overrides(args.overrides, policy.env_config))
-        results = {}
-        for s in scenarios:     # progress on stderr: a CPU evaluation takes minutes per scenario
-            start = time.perf_counter()
-            results[s] = evaluate_fn(policy.params, policy.learner_config, policy.env_config, s,
-                                     args.episodes, args.seed, args.seconds, args.cycle_period, command)
-            print(f"{s}: {args.episodes} episodes in {time.perf_counter() - start:.0f} s, "
-                  f"success {results[s]['success_rate']:.2f}, mean distance {results[s]['mean_distance']:.1f} m",
-                  file=sys.stderr, flush=True)
+        results = compute(args)
     except cli_errors() as err:
         return print_error(err)
     write_json(results, args.out)
     return 0
+
+
+def evaluate_scenarios(args, evaluate_fn) -> dict:
+    """Every scenario of ``args`` evaluated with ``evaluate_fn`` (MJX or C MuJoCo)."""
+    scenarios = scenario_list(args.scenario)
+    command = parse_command(args.command)
+    policy = load_skateboard_policy(args.checkpoint, args.nominal)
+    policy = policy._replace(env_config=parse_env_overrides(args.overrides, policy.env_config))
+    results = {}
+    for s in scenarios:     # progress on stderr: a CPU evaluation takes minutes per scenario
+        start = time.perf_counter()
+        results[s] = evaluate_fn(policy.params, policy.learner_config, policy.env_config, s,
+                                 args.episodes, args.seed, args.seconds, args.cycle_period, command)
+        print(f"{s}: {args.episodes} episodes in {time.perf_counter() - start:.0f} s, "
+              f"success {results[s]['success_rate']:.2f}, mean distance {results[s]['mean_distance']:.1f} m",
+              file=sys.stderr, flush=True)
+    return results
+
+
+def run_cli(argv, arg_parser, evaluate_fn) -> int:
+    """``json_main`` of ``evaluate_scenarios``: the eval and sim2sim command lines."""
+    return json_main(argv, arg_parser, functools.partial(evaluate_scenarios, evaluate_fn=evaluate_fn))
 
 
 def main(argv=None) -> int:

@@ -42,8 +42,8 @@ import numpy as np
 
 from dhal_jax import learner
 from dhal_jax.config_utils import check, parse_value, replace_checked
-from dhal_jax.eval import (OneLineParser, alive_mask, cli_errors, load_skateboard_policy, print_error, scenario_config,
-                           summarize, support_states, write_json)
+from dhal_jax.eval import (OneLineParser, alive_mask, json_main, load_skateboard_policy, scenario_config, summarize,
+                           support_states)
 from dhal_jax.experiments.slds import fit_dynamics
 from dhal_jax.rollout import cached_env, run_episodes
 
@@ -155,22 +155,20 @@ def main(argv=None) -> int:
     p.add_argument("--start", default="fresh", help="networks a fit starts from: " + ", ".join(STARTS))
     p.add_argument("--checkpoint", default=None, help="run or checkpoint dir (default: the shipped policy)")
     p.add_argument("--out", default=None, help="write the JSON here too")
-    try:
-        args = p.parse_args(argv)
-        for name in ("train", "test", "steps", "batch"):
-            check(getattr(args, name) >= 1, f"--{name} must be >= 1, got {getattr(args, name)}")
-        check(args.seconds > 0, f"--seconds must be > 0, got {args.seconds}")
-        policy = load_skateboard_policy(args.checkpoint)
-        base = replace_checked(policy.learner_config, compute_dtype="float32")
-        variants = [parse_variant(v, base) for v in args.variants]
-        for _, lcfg in variants:                 # a bad --start fails before any rollout
-            start_params(args.start, policy, lcfg, jax.random.key(0))
-        results = run(policy, variants, args.train, args.test, args.steps, args.batch, args.seconds, args.seed,
-                      args.start)
-    except cli_errors() as err:
-        return print_error(err)
-    write_json(results, args.out)
-    return 0
+    return json_main(argv, p, fit_all)
+
+
+def fit_all(args) -> dict:
+    """``run`` with the checked options of ``args``."""
+    for name in ("train", "test", "steps", "batch"):
+        check(getattr(args, name) >= 1, f"--{name} must be >= 1, got {getattr(args, name)}")
+    check(args.seconds > 0, f"--seconds must be > 0, got {args.seconds}")
+    policy = load_skateboard_policy(args.checkpoint)
+    base = replace_checked(policy.learner_config, compute_dtype="float32")
+    variants = [parse_variant(v, base) for v in args.variants]
+    for _, lcfg in variants:                 # a bad --start fails before any rollout
+        start_params(args.start, policy, lcfg, jax.random.key(0))
+    return run(policy, variants, args.train, args.test, args.steps, args.batch, args.seconds, args.seed, args.start)
 
 
 if __name__ == "__main__":

@@ -24,9 +24,9 @@ import numpy as np
 
 from dhal_jax.config_utils import check
 from dhal_jax.envs import robot
-from dhal_jax.eval import (DEFAULT_COMMAND, RIGHT_FEET, OneLineParser, alive_mask, cli_errors,
-                           load_skateboard_policy, parse_command, parse_env_overrides, print_error,
-                           scenario_config, summarize, write_json)
+from dhal_jax.eval import (DEFAULT_COMMAND, RIGHT_FEET, OneLineParser, alive_mask, json_main,
+                           load_skateboard_policy, parse_command, parse_env_overrides, scenario_config,
+                           summarize)
 from dhal_jax.experiments.pose_rewards import hold_action
 from dhal_jax.rollout import REWARD_TERMS, PushOverride, cached_env, run_episodes
 
@@ -93,25 +93,25 @@ def main(argv=None) -> int:
     p.add_argument("--checkpoint", default=None, help="run or checkpoint dir (default: the shipped policy)")
     p.add_argument("--out", default=None, help="write the JSON here too")
     p.add_argument("overrides", nargs="*", metavar="env.KEY=VALUE")
-    try:
-        args = p.parse_args(argv)
-        variants = [v for v in args.variants.split(",") if v]
-        for v in variants:
-            variant_override(v)                       # unknown names fail before any compile
-        command = parse_command(args.command)
-        policy = load_skateboard_policy(args.checkpoint)
-        base = parse_env_overrides(args.overrides, policy.env_config)
-        env_config = scenario_config(base, args.scenario, args.seconds, None, command)
-        results = {}
-        for v in variants:
-            results[v] = probe(policy, env_config, v, args.episodes, args.seed)
-            print(f"{v}: success {results[v]['success_rate']:.2f}, falls {results[v]['falls']}, "
-                  f"both right feet down in {results[v]['push_contacts']['both_ground']:.0%} of push steps",
-                  file=sys.stderr, flush=True)
-    except cli_errors() as err:
-        return print_error(err)
-    write_json(results, args.out)
-    return 0
+    return json_main(argv, p, probe_all)
+
+
+def probe_all(args) -> dict:
+    """Every variant of ``args`` probed (``probe``), with a progress line each."""
+    variants = [v for v in args.variants.split(",") if v]
+    for v in variants:
+        variant_override(v)                       # unknown names fail before any compile
+    command = parse_command(args.command)
+    policy = load_skateboard_policy(args.checkpoint)
+    base = parse_env_overrides(args.overrides, policy.env_config)
+    env_config = scenario_config(base, args.scenario, args.seconds, None, command)
+    results = {}
+    for v in variants:
+        results[v] = probe(policy, env_config, v, args.episodes, args.seed)
+        print(f"{v}: success {results[v]['success_rate']:.2f}, falls {results[v]['falls']}, "
+              f"both right feet down in {results[v]['push_contacts']['both_ground']:.0%} of push steps",
+              file=sys.stderr, flush=True)
+    return results
 
 
 if __name__ == "__main__":
