@@ -30,8 +30,8 @@ Measured on the ``paper8`` policy (docs/training.md, session 12; CPU): its own a
 93 % of glide steps in one mode and 91 % of push steps too (mode 0 unused); continued on its
 data with the paper's settings it stays there (95 % / 90 %), with ``mode_balance_coef=0.1`` it
 moves the ground-support steps out of the glide mode within 1,500 steps (89 % of glide steps
-in it, 8 % of push steps); a fresh fit with the paper's settings also separates them (87 % /
-15 %).
+in it, 8 % of push steps); a fresh fit with the paper's settings also separates them (3,000
+steps of 2,048 on 64 episodes: 87 % / 15 %).
 """
 
 import sys
