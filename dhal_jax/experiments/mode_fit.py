@@ -120,9 +120,9 @@ def evaluate_fit(params, lcfg, initial, rec) -> dict:
             "prediction_mse": float(np.mean((np.asarray(pred) - target) ** 2))}
 
 
-def run(policy, variants: list, train: int, test: int, steps: int, batch: int, seconds: float, seed: int,
-        start: str = "fresh") -> dict:
-    """Collect the episodes, fit every variant, score all on the held-out episodes."""
+def run(policy, variants: list, train: int, test: int, steps: int, batch: int, seconds: float, seed: int) -> dict:
+    """Collect the episodes, fit every variant (name, LearnerConfig, start params), score all
+    on the held-out episodes."""
     env_config = scenario_config(policy.env_config, "ceramic", seconds)
     env = cached_env("skateboard", env_config)
     initial, rec = run_episodes(env, policy.params, policy.learner_config, jax.random.PRNGKey(seed), train + test,
@@ -132,8 +132,7 @@ def run(policy, variants: list, train: int, test: int, steps: int, batch: int, s
     target = rec_train["actual_dynamics"].reshape(-1, rec_train["actual_dynamics"].shape[-1])
     own = policy.learner_config
     results = {"policy": evaluate_fit(policy.params, own, init_test, rec_test)}
-    for i, (name, lcfg) in enumerate(variants):
-        init = start_params(start, policy, lcfg, jax.random.key(1000 + seed + i))
+    for i, (name, lcfg, init) in enumerate(variants):
         params = fit_variant(init, lcfg, hist, target, steps, batch, seed + 1 + i)
         results[name] = {"settings": {k: getattr(lcfg, k) for k in VARIANT_FIELDS if getattr(lcfg, k) != getattr(own, k)},
                          **evaluate_fit(params, lcfg, init_test, rec_test)}
@@ -166,9 +165,10 @@ def fit_all(args) -> dict:
     policy = load_skateboard_policy(args.checkpoint)
     base = replace_checked(policy.learner_config, compute_dtype="float32")
     variants = [parse_variant(v, base) for v in args.variants]
-    for _, lcfg in variants:                 # a bad --start fails before any rollout
-        start_params(args.start, policy, lcfg, jax.random.key(0))
-    return run(policy, variants, args.train, args.test, args.steps, args.batch, args.seconds, args.seed, args.start)
+    # start params before any rollout: a bad --start fails at once
+    variants = [(name, lcfg, start_params(args.start, policy, lcfg, jax.random.key(1000 + args.seed + i)))
+                for i, (name, lcfg) in enumerate(variants)]
+    return run(policy, variants, args.train, args.test, args.steps, args.batch, args.seconds, args.seed)
 
 
 if __name__ == "__main__":
