@@ -21,6 +21,11 @@ cost: the learner's arithmetic per iteration from XLA's cost analysis (no timing
 GB accessed of one minibatch step (PPO gradient, dynamics gradient, the whole step with both
 optimisers) and of the rollout's ``learner.act``; ``python -m dhal_jax.bench cost --preset paper``.
 
+profile: device time per named scope (rollout ``act``, ``env_step``/``physics`` and MJX's
+stages, ``ppo_grad``, ``dynamics_grad``, ``optimizer``) of a preset's training chunk, from a
+profiler trace (``dhal_jax.profiling``; on a GPU set ``XLA_FLAGS=--xla_gpu_enable_command_buffer=``).
+``python -m dhal_jax.bench profile --preset smoke --iterations 1 num_envs=8 num_steps=4``
+
 learner: seconds per learner minibatch step (random data of the preset's minibatch size, a
 scan of ``--repeats`` steps) for each ``--variant``, the first being the baseline:
 ``python -m dhal_jax.bench learner --variant learner.encoder_conv=xla --variant ''``.
@@ -160,6 +165,41 @@ def add_train_parser(sub) -> None:
     p.set_defaults(run=bench_train)
 
 
+def bench_profile(args) -> dict:
+    """Device time per named scope of a preset's training chunk (``dhal_jax.profiling``): one
+    warm call of ``--iterations`` iterations traced by the profiler, seconds per iteration."""
+    from dhal_jax import parallel, profiling, train
+
+    overrides = train.parse_overrides(args.overrides)
+    cfg = train.build_config(args.preset, overrides, devices=parallel.resolve_devices(args.devices))
+    with profiling.label_mjx_stages():
+        trainer = train.Trainer(cfg)
+        ts = trainer.init_state(cfg.seed)
+        compile_s = trainer.compile_chunk(ts, args.iterations)
+    compiled = trainer._chunks[args.iterations]
+    ts, _ = jax.block_until_ready(trainer.chunk(ts, args.iterations))       # warm-up
+    start = time.perf_counter()
+    ts, _ = jax.block_until_ready(trainer.chunk(ts, args.iterations))
+    iteration_s = (time.perf_counter() - start) / args.iterations
+    times, lines = profiling.kernel_times(profiling.trace_call(trainer.chunk, ts, args.iterations))
+    result = profiling.breakdown(times, profiling.op_names(compiled.as_text()), per=args.iterations)
+    return {"benchmark": "profile", "preset": cfg.preset, "overrides": overrides,
+            "num_envs": cfg.num_envs, "num_steps": cfg.num_steps, "iterations": args.iterations,
+            "device": str(jax.devices()[0]), "backend": jax.default_backend(),
+            "iteration_s": iteration_s, "compile_s": compile_s,
+            "kernel_s_per_iteration": result["total_s"], "trace_lines_s": {k: v / 1e9 for k, v in lines.items()},
+            "unlabelled_ops": result["unlabelled_ops"], "scopes": result["scopes"]}
+
+
+def add_profile_parser(sub) -> None:
+    p = sub.add_parser("profile", help="device time per named scope of a training chunk")
+    p.add_argument("--preset", default="paper")
+    p.add_argument("--iterations", type=int, default=2, help="iterations in the traced chunk")
+    p.add_argument("--devices", type=int, default=None, help="data-parallel devices (default all)")
+    p.add_argument("overrides", nargs="*", metavar="key=value", help="TrainConfig overrides")
+    p.set_defaults(run=bench_profile)
+
+
 def _cost(fn, *args) -> dict:
     """XLA's cost analysis of ``jit(fn)`` for abstract ``args``: GFLOP and GB accessed."""
     cost = jax.jit(fn).lower(*args).compile().cost_analysis()
@@ -267,6 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_train_parser(sub)
     add_cost_parser(sub)
     add_learner_parser(sub)
+    add_profile_parser(sub)
     return parser
 
 

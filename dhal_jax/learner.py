@@ -384,18 +384,22 @@ def minibatch_step(carry, mb_and_key, cfg: LearnerConfig, axis_name: Optional[st
     """One PPO step and one dynamics step from the same parameters (module docstring)."""
     params, opt_state, lr = carry
     mb, key = mb_and_key
-    ppo_grads, ppo_metrics = jax.grad(ppo_loss, has_aux=True)(params, mb, cfg)
-    dyn_grads, dyn_metrics = jax.grad(dynamics_loss, has_aux=True)(
-        params, mb.obs["actor"], mb.next_dynamics, key, cfg)
+    with jax.named_scope("ppo_grad"):
+        ppo_grads, ppo_metrics = jax.grad(ppo_loss, has_aux=True)(params, mb, cfg)
+    with jax.named_scope("dynamics_grad"):
+        dyn_grads, dyn_metrics = jax.grad(dynamics_loss, has_aux=True)(
+            params, mb.obs["actor"], mb.next_dynamics, key, cfg)
     ppo_grads = losses.pmean(_groups(ppo_grads.network, PPO_GROUPS), axis_name)
     dyn_grads = losses.pmean(_groups(dyn_grads.network, DYNAMICS_GROUPS), axis_name)
     metrics = losses.pmean({**ppo_metrics, **dyn_metrics}, axis_name)
-    if cfg.lr_schedule == "adaptive":
-        lr = losses.adaptive_lr(lr, metrics["approx_kl"], cfg.desired_kl, cfg.lr_factor, cfg.lr_min, cfg.lr_max)
-    ppo_updates, ppo_state = _ppo_tx(cfg).update(ppo_grads, opt_state["ppo"])
-    ppo_updates = jax.tree.map(lambda u: -lr * u, ppo_updates)
-    dyn_updates, dyn_state = _dynamics_tx(cfg).update(dyn_grads, opt_state["dynamics"])
-    network_params = _apply_updates(_apply_updates(params.network, ppo_updates), dyn_updates)
+    with jax.named_scope("optimizer"):
+        if cfg.lr_schedule == "adaptive":
+            lr = losses.adaptive_lr(lr, metrics["approx_kl"], cfg.desired_kl, cfg.lr_factor, cfg.lr_min,
+                                    cfg.lr_max)
+        ppo_updates, ppo_state = _ppo_tx(cfg).update(ppo_grads, opt_state["ppo"])
+        ppo_updates = jax.tree.map(lambda u: -lr * u, ppo_updates)
+        dyn_updates, dyn_state = _dynamics_tx(cfg).update(dyn_grads, opt_state["dynamics"])
+        network_params = _apply_updates(_apply_updates(params.network, ppo_updates), dyn_updates)
     params = params.replace(network=network_params)
     metrics["lr"] = lr
     return (params, {"ppo": ppo_state, "dynamics": dyn_state}, lr), metrics
@@ -429,7 +433,8 @@ def update(ls: LearnerState, batch: Transition, key: jax.Array, cfg: LearnerConf
     Pure and jit-able (lax.scan over epochs and minibatches, shuffled from ``key``). Metrics
     are means over all minibatch steps, except ``lr`` (the final learning rate).
     """
-    samples = prepare_samples(ls.params, batch, cfg, axis_name)
+    with jax.named_scope("prepare_samples"):
+        samples = prepare_samples(ls.params, batch, cfg, axis_name)
     m = samples.action.shape[0]
     if m % cfg.num_minibatches:
         raise ValueError(f"batch size {m} (T x N) is not divisible by num_minibatches {cfg.num_minibatches}")

@@ -305,8 +305,10 @@ def rollout_step(params, k_roll, env_ids, env, lcfg, carry, t):
     env_state, ep_ret, ep_len = carry
     keys = env_keys(jax.random.fold_in(k_roll, t), env_ids)
     obs = {"actor": env_state.obs["actor"], "critic": env_state.obs["critic"]}
-    action, info = jax.vmap(learner_lib.act, in_axes=(None, 0, 0, None))(params, obs, keys, lcfg)
-    nxt = parallel.match_varying(jax.vmap(env.step)(env_state, action), env_state)
+    with jax.named_scope("act"):
+        action, info = jax.vmap(learner_lib.act, in_axes=(None, 0, 0, None))(params, obs, keys, lcfg)
+    with jax.named_scope("env_step"):
+        nxt = parallel.match_varying(jax.vmap(env.step)(env_state, action), env_state)
     reward = _stack_groups(nxt.reward)
     done = nxt.done
     ep_ret = ep_ret + reward

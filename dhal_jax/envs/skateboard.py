@@ -197,7 +197,8 @@ class SkateboardEnv:
 
         target = jnp.asarray(robot.DEFAULT_POSE) + robot.ACTION_SCALE * action
         d = self._push(state.pipeline_state, info["step"], k_push)
-        d = self.physics(d, info["dr"], info["target"], target)
+        with jax.named_scope("physics"):
+            d = self.physics(d, info["dr"], info["target"], target)
         sim = read_frame(d, self.idx)
         bad = ~(_finite(d.qpos) & _finite(d.qvel) & _finite(sim))
         sim = _select(bad, fresh.info["sim"], sim)

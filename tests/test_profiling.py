@@ -1,0 +1,67 @@
+"""``dhal_jax.profiling`` / ``bench profile``: device time by named scope from a trace."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+
+from dhal_jax import bench, profiling
+
+
+def test_scope_label_keeps_the_known_scopes_through_transformations():
+    op = "jit(chunk)/while/body/env_step/vmap(physics)/step/forward/fwd_position/collision/add"
+    assert profiling.scope_label(op) == "env_step/physics/step/forward/fwd_position/collision"
+    assert profiling.scope_label("jit(f)/while/body/transpose(jvp(ppo_grad))/dot_general") == "ppo_grad"
+    assert profiling.scope_label("jit(f)/while/body/add") == "other"
+
+
+def test_exclusive_time_leaves_out_nested_events():
+    # a while thunk [0, 10) holding two body thunks, then a sibling [12, 15)
+    out = profiling._exclusive([(0, 10, "while"), (1, 4, "a"), (5, 9, "b"), (12, 15, "c")])
+    assert out == {"while": 3, "a": 3, "b": 4, "c": 3}
+
+
+def test_breakdown_sums_every_prefix_and_shares():
+    names = {"k1": "jit(f)/env_step/physics/x", "k2": "jit(f)/env_step/y", "k3": "jit(f)/ppo_grad/z"}
+    out = profiling.breakdown({"k1": 6e9, "k2": 2e9, "k3": 2e9, "k4": 1e9}, names, per=2)
+    scopes = out["scopes"]
+    assert out["total_s"] == 5.5 and out["unlabelled_ops"] == 1
+    assert scopes["env_step"]["s"] == 4 and scopes["env_step/physics"]["s"] == 3
+    assert scopes["other"]["s"] == 0.5 and list(scopes)[0] == "env_step"
+    assert abs(sum(v["share"] for k, v in scopes.items() if "/" not in k) - 1) < 1e-9
+
+
+def _scoped_program(x):
+    with jax.named_scope("physics"):
+        y = jnp.sin(x) @ x
+    with jax.named_scope("ppo_grad"):
+        return jnp.tanh(y) @ y
+
+
+def test_a_traced_program_is_split_by_its_scopes():
+    x = jnp.ones((256, 256))
+    compiled = jax.jit(_scoped_program).lower(x).compile()
+    names = profiling.op_names(compiled.as_text())
+    assert any("physics" in v for v in names.values()) and any("ppo_grad" in v for v in names.values())
+    jax.block_until_ready(compiled(x))
+    times, lines = profiling.kernel_times(profiling.trace_call(compiled, x))
+    assert times and lines
+    scopes = profiling.breakdown(times, names)["scopes"]
+    assert scopes["physics"]["s"] > 0 and scopes["ppo_grad"]["s"] > 0
+
+
+def test_mjx_stage_labels_are_restored():
+    from mujoco.mjx._src import collision_driver, smooth
+
+    before = (smooth.kinematics, collision_driver.collision)
+    with profiling.label_mjx_stages():
+        assert smooth.kinematics is not before[0] and smooth.kinematics.__wrapped__ is before[0]
+    assert (smooth.kinematics, collision_driver.collision) == before
+
+
+def test_bench_profile_names_the_trainer_parts(capsys):
+    assert bench.main(["profile", "--preset", "toy", "--iterations", "1"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["iteration_s"] > 0 and result["kernel_s_per_iteration"] > 0
+    for scope in ("act", "env_step", "ppo_grad", "dynamics_grad", "optimizer"):
+        assert result["scopes"][scope]["s"] > 0, scope
