@@ -271,6 +271,18 @@ def test_bench_cli_rejects_bad_arguments(capsys):
     assert "solver_iterations must be >= 1" in capsys.readouterr().err
     assert bench.main(["env", "--envs", "1", "--steps", "1", "wheels=9"]) == 2
     assert "unknown key 'wheels'" in capsys.readouterr().err
+    assert bench.main(["env", "--envs", "1", "--steps", "1", "solver=pgs"]) == 2
+    assert "unknown solver 'pgs'" in capsys.readouterr().err
+
+
+def test_solver_settings_reach_the_model():
+    import mujoco
+    from dhal_jax.envs.sim import load_scene
+
+    model = load_scene(EnvConfig(solver="cg", solver_iterations=6, solver_ls_iterations=3))
+    assert model.opt.solver == mujoco.mjtSolver.mjSOL_CG
+    assert (model.opt.iterations, model.opt.ls_iterations) == (6, 3)
+    assert load_scene(EnvConfig()).opt.solver == mujoco.mjtSolver.mjSOL_NEWTON
 
 
 def test_failure_reports_its_cause(env, pair, step_fn):

@@ -10,6 +10,7 @@ import math
 from dhal_jax.config_utils import check
 
 SCENES = ("flat", "slope", "step", "uneven")
+SOLVERS = ("newton", "cg")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,6 +54,7 @@ class EnvConfig:
     episode_length_s: float = 20.0
     solver_iterations: int = 4          # MJX solver; 2 lets the robot sink through the deck
     solver_ls_iterations: int = 8
+    solver: str = "newton"              # MJX constraint solver: "newton" (reference-like) or "cg"
     # --- commands ---
     cmd_vx_range: tuple = (-1.6, 1.6)
     cmd_yaw_range: tuple = (-0.8, 0.8)
@@ -122,6 +124,8 @@ class EnvConfig:
         check(0 < self.phase_lpf_alpha <= 1, f"phase_lpf_alpha must be in (0, 1], got {self.phase_lpf_alpha}")
         check(self.history_len >= 1, f"history_len must be >= 1, got {self.history_len}")
         check(self.solver_iterations >= 1, f"solver_iterations must be >= 1, got {self.solver_iterations}")
+        check(self.solver_ls_iterations >= 1, f"solver_ls_iterations must be >= 1, got {self.solver_ls_iterations}")
+        check(self.solver in SOLVERS, f"unknown solver {self.solver!r}; choose one of {', '.join(SOLVERS)}")
         check(0.0 <= self.glide_reset_fraction <= 1.0,
               f"glide_reset_fraction must be in [0, 1], got {self.glide_reset_fraction}")
         for name in ("cmd_vx_range", "cmd_yaw_range", "friction_range", "added_mass_range",

@@ -32,9 +32,10 @@ def scene_path(scene: str):
 
 
 def load_scene(cfg) -> mujoco.MjModel:
-    """MjModel of ``cfg.scene`` with the EnvConfig's timestep and solver iterations."""
+    """MjModel of ``cfg.scene`` with the EnvConfig's timestep, solver and its iterations."""
     model = mujoco.MjModel.from_xml_path(str(scene_path(cfg.scene)))
     model.opt.timestep = cfg.sim_dt
+    model.opt.solver = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}[cfg.solver]
     model.opt.iterations = cfg.solver_iterations
     model.opt.ls_iterations = cfg.solver_ls_iterations
     return model
