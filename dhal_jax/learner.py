@@ -98,6 +98,7 @@ class LearnerConfig:
     # --- speed (not in the paper; docs/benchmarks.md) ---
     compute_dtype: str = "float32"          # "bfloat16": networks compute in bf16, params/losses f32
     encoder_conv: str = "matmul"            # "xla": nn.Conv (same params and values; the baseline)
+    flat_optimizer: bool = False            # optimisers on one flat vector per group (same updates)
 
     def __post_init__(self):
         check(self.num_modes >= 1, f"num_modes must be >= 1, got {self.num_modes}")
@@ -206,12 +207,18 @@ def _apply(params: Params, cfg: LearnerConfig, method: str, *args):
     return net.apply({"params": params.network}, *args, method=getattr(DHALNetwork, method))
 
 
+def _flat(tx, cfg: LearnerConfig):
+    """``tx`` on the parameters raveled into one vector (``flat_optimizer``): the same
+    element-wise updates in a few large kernels instead of a few per parameter array."""
+    return optax.flatten(tx) if cfg.flat_optimizer else tx
+
+
 def _ppo_tx(cfg: LearnerConfig):
-    return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.scale_by_adam())
+    return _flat(optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.scale_by_adam()), cfg)
 
 
 def _dynamics_tx(cfg: LearnerConfig):
-    return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.dynamics_lr))
+    return _flat(optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.dynamics_lr)), cfg)
 
 
 def _groups(tree: dict, names) -> dict:

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # End-to-end training-speed variants for the 0.25 s/iteration target (docs/benchmarks.md),
 # all in one command on one warm GPU machine (same card = comparable), one JSON each in
-# $OUT/train_<name>.json; after experiments/device_setup.sh, or standalone:
+# $OUT/train_<name>.json ("+" written "-"); after experiments/device_setup.sh, or standalone:
 #   bash experiments/train_speed.sh [NAME ...]     # default: base wide_bf16 wide_dt10_bf16
 # Every variant runs `python -m dhal_jax.bench train --preset paper --iterations 5` (each JSON
 # also holds its own rollout-only baseline); `base` (the paper preset as trained) is the
@@ -10,26 +10,38 @@
 # networks in bfloat16 (learner.compute_dtype: mixed precision, parameters and losses float32);
 # `dt10` halves the physics substeps (sim_dt 0.01 x 2 at the same 50 Hz control: a coarser
 # world, a candidate only); `conv_xla` runs the encoder convolutions as flax's nn.Conv
-# (learner.encoder_conv=xla), the baseline of the default matmul-over-windows ones.
+# (learner.encoder_conv=xla), the baseline of the default matmul-over-windows ones; `ls2` two
+# line-search iterations, `cg` the CG solver, `flat` the optimisers on raveled parameters
+# (learner.flat_optimizer). Names join with "+": wide_dt10_bf16+ls2+flat.
 set -u
 [ -n "${PYTHONPATH:-}" ] || { . experiments/device_setup.sh || exit 1; }
-variant() {  # NAME -> TrainConfig overrides of that variant
+part() {  # one NAME -> its TrainConfig overrides
   case "$1" in
     base)           echo "" ;;
     wide)           echo "num_envs=8192 num_steps=12 env.solver_ls_iterations=4" ;;
     bf16)           echo "learner.compute_dtype=bfloat16" ;;
+    dt10)           echo "env.sim_dt=0.01 env.decimation=2" ;;
+    ls2)            echo "env.solver_ls_iterations=2" ;;
+    cg)             echo "env.solver=cg" ;;
+    flat)           echo "learner.flat_optimizer=true" ;;
     conv_xla)       echo "learner.encoder_conv=xla" ;;
-    wide_bf16)      echo "$(variant wide) $(variant bf16)" ;;
-    wide_dt10)      echo "$(variant wide) env.sim_dt=0.01 env.decimation=2" ;;
-    wide_dt10_bf16) echo "$(variant wide_dt10) $(variant bf16)" ;;
-    *) echo "unknown variant $1 (base, wide, bf16, conv_xla, wide_bf16, wide_dt10, wide_dt10_bf16)" >&2; return 2 ;;
+    wide_bf16)      echo "$(part wide) $(part bf16)" ;;
+    wide_dt10)      echo "$(part wide) $(part dt10)" ;;
+    wide_dt10_bf16) echo "$(part wide_dt10) $(part bf16)" ;;
+    *) echo "unknown variant $1 (base, wide, bf16, dt10, ls2, cg, flat, conv_xla, wide_bf16, wide_dt10, wide_dt10_bf16; join with +)" >&2; return 2 ;;
   esac
+}
+variant() {  # NAME[+NAME...] -> the overrides of all its parts (later ones win)
+  local out="" p
+  for p in ${1//+/ }; do out="$out $(part "$p")" || return 2; done
+  echo "$out"
 }
 [ $# -gt 0 ] || set -- base wide_bf16 wide_dt10_bf16
 for n in "$@"; do
   spec=$(variant "$n") || exit 2
+  out="$OUT/train_${n//+/-}.json"    # "+" -> "-": plain file names
   # shellcheck disable=SC2086  # the overrides are words
-  python3 -m dhal_jax.bench train --preset paper --iterations 5 $spec >"$OUT/train_$n.json" \
+  python3 -m dhal_jax.bench train --preset paper --iterations 5 $spec >"$out" \
     || { echo "$n failed" >&2; continue; }
-  python3 -c "import json,sys; r=json.load(open(sys.argv[1])); print(sys.argv[2], 'iteration_s', round(r['iteration_s'],3), 'rollout_s', round(r['rollout_s'],3), 'learner_share', round(r['learner_share'],2), 'compile_s', round(r['compile_s']))" "$OUT/train_$n.json" "$n"
+  python3 -c "import json,sys; r=json.load(open(sys.argv[1])); print(sys.argv[2], 'iteration_s', round(r['iteration_s'],3), 'rollout_s', round(r['rollout_s'],3), 'learner_share', round(r['learner_share'],2), 'compile_s', round(r['compile_s']))" "$out" "$n"
 done

@@ -184,3 +184,16 @@ def test_update_rejects_indivisible_batch():
     ls = learner.init_learner(jax.random.key(0), SPEC, cfg)
     with pytest.raises(ValueError, match="not divisible"):
         learner.update(ls, _batch(ls, cfg, jax.random.key(1)), jax.random.key(2), cfg)
+
+
+def test_flat_optimizer_gives_the_same_update(jitted):
+    """``flat_optimizer``: the optimisers on raveled parameters make the same step."""
+    update, _ = jitted
+    flat = dataclasses.replace(CFG, flat_optimizer=True)
+    ls = learner.init_learner(jax.random.key(0), SPEC, CFG)
+    ls_flat = learner.init_learner(jax.random.key(0), SPEC, flat)
+    batch = _batch(ls, CFG, jax.random.key(1))
+    new, _ = update(ls, batch, jax.random.key(2))
+    new_flat, _ = jax.jit(lambda s, b, k: learner.update(s, b, k, flat))(ls_flat, batch, jax.random.key(2))
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6),
+                 new.params.network, new_flat.params.network)
