@@ -176,13 +176,12 @@ def bench_profile(args) -> dict:
         trainer = train.Trainer(cfg)
         ts = trainer.init_state(cfg.seed)
         compile_s = trainer.compile_chunk(ts, args.iterations)
-    compiled = trainer._chunks[args.iterations]
     ts, _ = jax.block_until_ready(trainer.chunk(ts, args.iterations))       # warm-up
     start = time.perf_counter()
     ts, _ = jax.block_until_ready(trainer.chunk(ts, args.iterations))
     iteration_s = (time.perf_counter() - start) / args.iterations
     times, lines = profiling.kernel_times(profiling.trace_call(trainer.chunk, ts, args.iterations))
-    result = profiling.breakdown(times, profiling.op_names(compiled.as_text()), per=args.iterations)
+    result = profiling.breakdown(times, profiling.op_names(trainer.chunk_hlo(args.iterations)), per=args.iterations)
     return {"benchmark": "profile", "preset": cfg.preset, "overrides": overrides,
             "num_envs": cfg.num_envs, "num_steps": cfg.num_steps, "iterations": args.iterations,
             "device": str(jax.devices()[0]), "backend": jax.default_backend(),

@@ -426,6 +426,12 @@ class Trainer:
         self.compiled.add(length)
         return time.perf_counter() - start
 
+    def chunk_hlo(self, length: int) -> str:
+        """Optimised HLO text of the compiled ``length``-iteration chunk (``bench profile``)."""
+        if length not in self.compiled:
+            raise ValueError(f"no compiled {length}-iteration chunk: call compile_chunk first")
+        return self._chunks[length].as_text()
+
     def _rollout_fn(self, ts: TrainState):
         if self._rollouts is None:
             self._rollouts = self.placement.jit(_rollout_only, ts, env=self.env, cfg=self.cfg,
