@@ -156,13 +156,18 @@ def bench_train(args) -> dict:
             "device_memory": memory}
 
 
-def add_train_parser(sub) -> None:
-    p = sub.add_parser("train", help="end-to-end training iterations/s of a preset")
+def _add_chunk_parser(sub, name: str, help: str, iterations: int, run) -> None:
+    """Subcommand timing a preset's training chunk (``train``, ``profile``)."""
+    p = sub.add_parser(name, help=help)
     p.add_argument("--preset", default="paper")
-    p.add_argument("--iterations", type=int, default=3, help="iterations per timed chunk")
+    p.add_argument("--iterations", type=int, default=iterations, help="iterations per timed chunk")
     p.add_argument("--devices", type=int, default=None, help="data-parallel devices (default all)")
     p.add_argument("overrides", nargs="*", metavar="key=value", help="TrainConfig overrides")
-    p.set_defaults(run=bench_train)
+    p.set_defaults(run=run)
+
+
+def add_train_parser(sub) -> None:
+    _add_chunk_parser(sub, "train", "end-to-end training iterations/s of a preset", 3, bench_train)
 
 
 def bench_profile(args) -> dict:
@@ -191,12 +196,7 @@ def bench_profile(args) -> dict:
 
 
 def add_profile_parser(sub) -> None:
-    p = sub.add_parser("profile", help="device time per named scope of a training chunk")
-    p.add_argument("--preset", default="paper")
-    p.add_argument("--iterations", type=int, default=2, help="iterations in the traced chunk")
-    p.add_argument("--devices", type=int, default=None, help="data-parallel devices (default all)")
-    p.add_argument("overrides", nargs="*", metavar="key=value", help="TrainConfig overrides")
-    p.set_defaults(run=bench_profile)
+    _add_chunk_parser(sub, "profile", "device time per named scope of a training chunk", 2, bench_profile)
 
 
 def _cost(fn, *args) -> dict:
