@@ -164,6 +164,7 @@ def _add_chunk_parser(sub, name: str, help: str, iterations: int, run) -> None:
     p.add_argument("--devices", type=int, default=None, help="data-parallel devices (default all)")
     p.add_argument("overrides", nargs="*", metavar="key=value", help="TrainConfig overrides")
     p.set_defaults(run=run)
+    return p
 
 
 def add_train_parser(sub) -> None:
@@ -185,18 +186,20 @@ def bench_profile(args) -> dict:
     start = time.perf_counter()
     ts, _ = jax.block_until_ready(trainer.chunk(ts, args.iterations))
     iteration_s = (time.perf_counter() - start) / args.iterations
-    times, lines = profiling.kernel_times(profiling.trace_call(trainer.chunk, ts, args.iterations))
+    times, lines = profiling.traced_kernel_times(trainer.chunk, ts, args.iterations, trace_dir=args.trace_dir)
     result = profiling.breakdown(times, profiling.op_names(trainer.chunk_hlo(args.iterations)), per=args.iterations)
     return {"benchmark": "profile", "preset": cfg.preset, "overrides": overrides,
             "num_envs": cfg.num_envs, "num_steps": cfg.num_steps, "iterations": args.iterations,
             "device": str(jax.devices()[0]), "backend": jax.default_backend(),
             "iteration_s": iteration_s, "compile_s": compile_s,
             "kernel_s_per_iteration": result["total_s"], "trace_lines_s": {k: v / 1e9 for k, v in lines.items()},
-            "unlabelled_ops": result["unlabelled_ops"], "scopes": result["scopes"]}
+            "unlabelled_ops": result["unlabelled_ops"], "trace_dir": args.trace_dir, "scopes": result["scopes"]}
 
 
 def add_profile_parser(sub) -> None:
-    _add_chunk_parser(sub, "profile", "device time per named scope of a training chunk", 2, bench_profile)
+    p = _add_chunk_parser(sub, "profile", "device time per named scope of a training chunk", 2, bench_profile)
+    p.add_argument("--trace-dir", default=None,
+                   help="keep the profiler trace here (default: a temporary directory, removed)")
 
 
 def _cost(fn, *args) -> dict:

@@ -20,6 +20,7 @@ import collections
 import contextlib
 import functools
 import glob
+import os
 import re
 import tempfile
 
@@ -154,15 +155,18 @@ def kernel_times(xplane_path: str) -> tuple:
     return dict(times), {k: sum(v.values()) for k, v in per_line.items()}
 
 
-def trace_call(fn, *args) -> str:
-    """Run ``fn(*args)`` once under the profiler; returns the path of its xplane file."""
-    out = tempfile.mkdtemp(prefix="dhal_trace_")
-    with jax.profiler.trace(out):
-        jax.block_until_ready(fn(*args))
-    paths = glob.glob(f"{out}/**/*.xplane.pb", recursive=True)
-    if not paths:
-        raise RuntimeError(f"the profiler wrote no trace under {out}")
-    return paths[0]
+def traced_kernel_times(fn, *args, trace_dir: str | None = None) -> tuple:
+    """Run ``fn(*args)`` once under the profiler and return ``kernel_times`` of its trace. The
+    trace goes to a temporary directory that is removed afterwards, or is kept under
+    ``trace_dir`` (viewable in TensorBoard's profile plugin or Perfetto)."""
+    with contextlib.ExitStack() as stack:
+        out = trace_dir or stack.enter_context(tempfile.TemporaryDirectory(prefix="dhal_trace_"))
+        with jax.profiler.trace(out):
+            jax.block_until_ready(fn(*args))
+        paths = sorted(glob.glob(f"{out}/**/*.xplane.pb", recursive=True), key=os.path.getmtime)
+        if not paths:
+            raise RuntimeError(f"the profiler wrote no trace under {out}")
+        return kernel_times(paths[-1])
 
 
 def breakdown(times: dict, names: dict, per: float = 1.0) -> dict:

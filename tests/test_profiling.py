@@ -1,6 +1,7 @@
 """``dhal_jax.profiling`` / ``bench profile``: device time by named scope from a trace."""
 
 import json
+import tempfile
 
 import jax
 import jax.numpy as jnp
@@ -38,14 +39,18 @@ def _scoped_program(x):
         return jnp.tanh(y) @ y
 
 
-def test_a_traced_program_is_split_by_its_scopes():
+def test_a_traced_program_is_split_by_its_scopes(tmp_path, monkeypatch):
     x = jnp.ones((256, 256))
     compiled = jax.jit(_scoped_program).lower(x).compile()
     names = profiling.op_names(compiled.as_text())
     assert any("physics" in v for v in names.values()) and any("ppo_grad" in v for v in names.values())
     jax.block_until_ready(compiled(x))
-    times, lines = profiling.kernel_times(profiling.trace_call(compiled, x))
-    assert times and lines
+    times, lines = profiling.traced_kernel_times(compiled, x, trace_dir=str(tmp_path))
+    assert times and lines and list(tmp_path.glob("**/*.xplane.pb"))
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    assert profiling.traced_kernel_times(compiled, x)[0] and not list(scratch.iterdir())   # removed
     scopes = profiling.breakdown(times, names)["scopes"]
     assert scopes["physics"]["s"] > 0 and scopes["ppo_grad"]["s"] > 0
 
