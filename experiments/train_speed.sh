@@ -6,7 +6,8 @@
 # Every variant runs `python -m dhal_jax.bench train --preset paper --iterations 5` (each JSON
 # also holds its own rollout-only baseline); `base` (the paper preset as trained) is the
 # baseline across variants. `wide` = the same 98,304 env steps per iteration as 8192 envs x 12
-# steps with 4 line-search iterations (docs/benchmarks.md, physics sweep); `bf16` computes the
+# steps with 4 line-search iterations (docs/benchmarks.md, physics sweep), `wide16` the same as
+# 16384 envs x 6 steps (a 6-step PPO horizon: a candidate only); `bf16` computes the
 # networks in bfloat16 (learner.compute_dtype: mixed precision, parameters and losses float32);
 # `dt10` halves the physics substeps (sim_dt 0.01 x 2 at the same 50 Hz control: a coarser
 # world, a candidate only); `conv_xla` runs the encoder convolutions as flax's nn.Conv
@@ -19,6 +20,7 @@ part() {  # one NAME -> its TrainConfig overrides
   case "$1" in
     base)           echo "" ;;
     wide)           echo "num_envs=8192 num_steps=12 env.solver_ls_iterations=4" ;;
+    wide16)         echo "num_envs=16384 num_steps=6 env.solver_ls_iterations=4" ;;
     bf16)           echo "learner.compute_dtype=bfloat16" ;;
     dt10)           echo "env.sim_dt=0.01 env.decimation=2" ;;
     ls2)            echo "env.solver_ls_iterations=2" ;;
@@ -28,7 +30,7 @@ part() {  # one NAME -> its TrainConfig overrides
     wide_bf16)      echo "$(part wide) $(part bf16)" ;;
     wide_dt10)      echo "$(part wide) $(part dt10)" ;;
     wide_dt10_bf16) echo "$(part wide_dt10) $(part bf16)" ;;
-    *) echo "unknown variant $1 (base, wide, bf16, dt10, ls2, cg, flat, conv_xla, wide_bf16, wide_dt10, wide_dt10_bf16; join with +)" >&2; return 2 ;;
+    *) echo "unknown variant $1 (base, wide, wide16, bf16, dt10, ls2, cg, flat, conv_xla, wide_bf16, wide_dt10, wide_dt10_bf16; join with +)" >&2; return 2 ;;
   esac
 }
 variant() {  # NAME[+NAME...] -> the overrides of all its parts (later ones win)
