@@ -25,6 +25,7 @@ profile: device time per named scope (rollout ``act``, ``env_step``/``physics`` 
 stages, ``ppo_grad``, ``dynamics_grad``, ``optimizer``) of a preset's training chunk, from a
 profiler trace (``dhal_jax.profiling``; on a GPU set ``XLA_FLAGS=--xla_gpu_enable_command_buffer=``).
 ``python -m dhal_jax.bench profile --preset smoke --iterations 1 num_envs=8 num_steps=4``
+(``--trace-dir DIR`` keeps the trace for TensorBoard or Perfetto).
 
 learner: seconds per learner minibatch step (random data of the preset's minibatch size, a
 scan of ``--repeats`` steps) for each ``--variant``, the first being the baseline:
