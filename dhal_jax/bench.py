@@ -157,7 +157,7 @@ def bench_train(args) -> dict:
             "device_memory": memory}
 
 
-def _add_chunk_parser(sub, name: str, help: str, iterations: int, run) -> None:
+def _add_chunk_parser(sub, name: str, help: str, iterations: int, run) -> argparse.ArgumentParser:
     """Subcommand timing a preset's training chunk (``train``, ``profile``)."""
     p = sub.add_parser(name, help=help)
     p.add_argument("--preset", default="paper")
