@@ -14,8 +14,8 @@
 # (learner.encoder_conv=xla), the baseline of the default matmul-over-windows ones; `ls2` two
 # line-search iterations, `cg` the CG solver, `flat` the optimisers on raveled parameters
 # (learner.flat_optimizer). Names join with "+": wide_dt10_bf16+ls2+flat.
+# `train_speed.sh --overrides NAME` only prints NAME's overrides (no GPU needed).
 set -u
-[ -n "${PYTHONPATH:-}" ] || { . experiments/device_setup.sh || exit 1; }
 part() {  # one NAME -> its TrainConfig overrides
   case "$1" in
     base)           echo "" ;;
@@ -38,6 +38,8 @@ variant() {  # NAME[+NAME...] -> the overrides of all its parts (later ones win)
   for p in ${1//+/ }; do out="$out $(part "$p")" || return 2; done
   echo "$out"
 }
+if [ "${1:-}" = --overrides ]; then variant "${2:?--overrides NAME}"; exit; fi
+[ -n "${PYTHONPATH:-}" ] || { . experiments/device_setup.sh || exit 1; }
 [ $# -gt 0 ] || set -- base wide_bf16 wide_dt10_bf16
 for n in "$@"; do
   spec=$(variant "$n") || exit 2
