@@ -35,6 +35,7 @@ scan of ``--repeats`` steps) for each ``--variant``, the first being the baselin
 import argparse
 import functools
 import json
+import os
 import sys
 import time
 
@@ -44,6 +45,12 @@ from dhal_jax.envs.mjx_quiet import mjx
 
 from dhal_jax.config_utils import ConfigError, fields_dict
 from dhal_jax.envs import make, robot
+
+
+def _platform() -> dict:
+    """The device, backend and XLA flags a result was measured with."""
+    return {"device": str(jax.devices()[0]), "backend": jax.default_backend(),
+            "xla_flags": os.environ.get("XLA_FLAGS", "")}
 
 
 def _compile(fn, *args):
@@ -108,8 +115,7 @@ def bench_env(args) -> dict:
         results.append(row)
     return {"benchmark": "env", "scene": args.scene, "steps": args.steps,
             "overrides": overrides,
-            "decimation": env.config.decimation, "device": str(jax.devices()[0]),
-            "backend": jax.default_backend(), "results": results}
+            "decimation": env.config.decimation, **_platform(), "results": results}
 
 
 def add_env_parser(sub) -> None:
@@ -147,8 +153,7 @@ def bench_train(args) -> dict:
     steps = cfg.steps_per_iteration
     return {"benchmark": "train", "preset": cfg.preset, "overrides": overrides, "env": cfg.env_name,
             "num_envs": cfg.num_envs, "num_steps": cfg.num_steps, "devices": cfg.devices,
-            "iterations": args.iterations, "device": str(jax.devices()[0]),
-            "backend": jax.default_backend(),
+            "iterations": args.iterations, **_platform(),
             "train_env_steps_per_s": steps / iteration_s, "iteration_s": iteration_s,
             "compile_s": compile_s, "rollout_compile_s": rollout_compile,
             "rollout_env_steps_per_s": steps / rollout_s, "rollout_s": rollout_s,
@@ -191,8 +196,7 @@ def bench_profile(args) -> dict:
     result = profiling.breakdown(times, profiling.op_names(trainer.chunk_hlo(args.iterations)), per=args.iterations)
     return {"benchmark": "profile", "preset": cfg.preset, "overrides": overrides,
             "num_envs": cfg.num_envs, "num_steps": cfg.num_steps, "iterations": args.iterations,
-            "device": str(jax.devices()[0]), "backend": jax.default_backend(),
-            "iteration_s": iteration_s, "compile_s": compile_s,
+            **_platform(), "iteration_s": iteration_s, "compile_s": compile_s,
             "kernel_s_per_iteration": result["total_s"], "trace_lines_s": {k: v / 1e9 for k, v in lines.items()},
             "unlabelled_ops": result["unlabelled_ops"], "trace_dir": args.trace_dir, "scopes": result["scopes"]}
 
@@ -283,7 +287,7 @@ def bench_learner(args) -> dict:
         row["vs_baseline"] = rows[0]["step_s"] / row["step_s"]
     return {"benchmark": "learner", "preset": args.preset, "overrides": list(args.overrides),
             "minibatch": int(mb.advantage.shape[0]), "repeats": args.repeats,
-            "device": str(jax.devices()[0]), "backend": jax.default_backend(), "variants": rows}
+            **_platform(), "variants": rows}
 
 
 def add_learner_parser(sub) -> None:

@@ -13,10 +13,15 @@
 # world, a candidate only); `conv_xla` runs the encoder convolutions as flax's nn.Conv
 # (learner.encoder_conv=xla), the baseline of the default matmul-over-windows ones; `ls2` two
 # line-search iterations, `cg` the CG solver, `flat` the optimisers on raveled parameters
-# (learner.flat_optimizer). Names join with "+": wide_dt10_bf16+ls2+flat.
+# (learner.flat_optimizer), `graphs` an XLA flag, not a config: while loops and conditionals
+# (the scans, MJX's solver loop) also recorded into CUDA graphs, whose default leaves them out
+# (every kernel inside is then launched from the host). Names join with "+":
+# wide_dt10_bf16+ls2+flat.
 # `train_speed.sh --overrides NAME` only prints NAME's overrides (no GPU needed).
 set -u
-part() {  # one NAME -> its TrainConfig overrides
+#: XLA's default command-buffer types plus WHILE and CONDITIONAL (the `graphs` part)
+GRAPHS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
+part() {  # one NAME -> its TrainConfig overrides (XLA_FLAGS=... words: flags to add)
   case "$1" in
     base)           echo "" ;;
     wide)           echo "num_envs=8192 num_steps=12 env.solver_ls_iterations=4" ;;
@@ -27,10 +32,11 @@ part() {  # one NAME -> its TrainConfig overrides
     cg)             echo "env.solver=cg" ;;
     flat)           echo "learner.flat_optimizer=true" ;;
     conv_xla)       echo "learner.encoder_conv=xla" ;;
+    graphs)         echo "XLA_FLAGS=$GRAPHS" ;;
     wide_bf16)      echo "$(part wide) $(part bf16)" ;;
     wide_dt10)      echo "$(part wide) $(part dt10)" ;;
     wide_dt10_bf16) echo "$(part wide_dt10) $(part bf16)" ;;
-    *) echo "unknown variant $1 (base, wide, wide16, bf16, dt10, ls2, cg, flat, conv_xla, wide_bf16, wide_dt10, wide_dt10_bf16; join with +)" >&2; return 2 ;;
+    *) echo "unknown variant $1 (base, wide, wide16, bf16, dt10, ls2, cg, flat, conv_xla, graphs, wide_bf16, wide_dt10, wide_dt10_bf16; join with +)" >&2; return 2 ;;
   esac
 }
 variant() {  # NAME[+NAME...] -> the overrides of all its parts (later ones win)
@@ -44,8 +50,12 @@ if [ "${1:-}" = --overrides ]; then variant "${2:?--overrides NAME}"; exit; fi
 for n in "$@"; do
   spec=$(variant "$n") || exit 2
   out="$OUT/train_${n//+/-}.json"    # "+" -> "-": plain file names
+  flags="${XLA_FLAGS:-}" overrides=""
+  for w in $spec; do
+    case "$w" in XLA_FLAGS=*) flags="$flags ${w#XLA_FLAGS=}" ;; *) overrides="$overrides $w" ;; esac
+  done
   # shellcheck disable=SC2086  # the overrides are words
-  python3 -m dhal_jax.bench train --preset paper --iterations 5 $spec >"$out" \
+  XLA_FLAGS="$flags" python3 -m dhal_jax.bench train --preset paper --iterations 5 $overrides >"$out" \
     || { echo "$n failed" >&2; continue; }
   python3 -c "import json,sys; r=json.load(open(sys.argv[1])); print(sys.argv[2], 'iteration_s', round(r['iteration_s'],3), 'rollout_s', round(r['rollout_s'],3), 'learner_share', round(r['learner_share'],2), 'compile_s', round(r['compile_s']))" "$out" "$n"
 done

@@ -64,14 +64,17 @@ def test_cli_run_writes_a_run_dir(tmp_path, capsys):
     assert "it 2/2" in capsys.readouterr().out
 
 
-def test_bench_train_reports_rates(capsys):
-    """Also trains with the bfloat16 networks (train_speed.sh's bf16 variants)."""
+def test_bench_train_reports_rates(capsys, monkeypatch):
+    """Also trains with the bfloat16 networks (train_speed.sh's bf16 variants); the JSON names
+    the XLA flags it ran with (train_speed.sh's `graphs` part is one)."""
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_enable_fast_math=false")
     assert bench.main(["train", "--preset", "toy", "--iterations", "2", "learner.compute_dtype=bfloat16"]) == 0
     result = json.loads(capsys.readouterr().out)
     for key in ("train_env_steps_per_s", "iteration_s", "compile_s", "rollout_env_steps_per_s",
                 "learner_share"):
         assert result[key] > 0, key
     assert result["num_envs"] == 32 and "device_memory" in result
+    assert result["xla_flags"] == "--xla_cpu_enable_fast_math=false" and result["backend"] == "cpu"
     assert result["overrides"] == {"learner.compute_dtype": "bfloat16"}
     assert np.isfinite(result["final_reward_total"])
 
