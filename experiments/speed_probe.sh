@@ -6,7 +6,7 @@
 # the profiler sees every kernel). JSON under $OUT. After experiments/device_setup.sh:
 #   bash experiments/speed_probe.sh [VARIANT ...]   # default: wide_bf16 wide_dt10_bf16+ls2+flat
 # (PROBE_LEARNER=0 skips the learner step, ~1 min, to make room for a third variant;
-# PROBE_PROFILE=NAME profiles that variant instead of the last)
+# PROBE_PROFILE=NAME profiles that variant instead of the last, PROBE_PROFILE=none none)
 # (~9 min with the defaults: within one 10-minute device command)
 set -u
 [ -n "${PYTHONPATH:-}" ] || { . experiments/device_setup.sh || exit 1; }
@@ -17,7 +17,8 @@ W="num_envs=8192 num_steps=12 env.solver_ls_iterations=4 learner.compute_dtype=b
   --variant learner.flat_optimizer=true $W >"$OUT/learner_flat.json" \
   && python3 -c "import json,sys; [print('learner', r['variant'] or 'as configured', round(r['step_s']*1e3,2), 'ms/step', round(r['vs_baseline'],2)) for r in json.load(open(sys.argv[1]))['variants']]" "$OUT/learner_flat.json"; }
 for v in "$@"; do timeout 170 bash experiments/train_speed.sh "$v"; done
-last="${PROBE_PROFILE:-${*: -1}}"; P=$(bash experiments/train_speed.sh --overrides "$last") || exit 2
+last="${PROBE_PROFILE:-${*: -1}}"; [ "$last" = none ] && exit 0
+P=$(bash experiments/train_speed.sh --overrides "$last") || exit 2
 P=$(printf '%s\n' $P | grep -v '^XLA_FLAGS=')    # the profile runs without command buffers
 prof="$OUT/profile_${last//+/-}.json"
 # shellcheck disable=SC2086
