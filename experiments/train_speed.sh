@@ -7,7 +7,9 @@
 # also holds its own rollout-only baseline); `base` (the paper preset as trained) is the
 # baseline across variants. `wide` = the same 98,304 env steps per iteration as 8192 envs x 12
 # steps with 4 line-search iterations (docs/benchmarks.md, physics sweep), `wide16` the same as
-# 16384 envs x 6 steps (a 6-step PPO horizon: a candidate only); `bf16` computes the
+# 16384 envs x 6 steps (a 6-step PPO horizon: a candidate only), `big16` twice the steps per
+# iteration as 16384 envs x 12 steps in 8 minibatches of the same 24,576 samples (compare its
+# `per_98k_s`, seconds per 98,304 env steps); `bf16` computes the
 # networks in bfloat16 (learner.compute_dtype: mixed precision, parameters and losses float32);
 # `dt10` halves the physics substeps (sim_dt 0.01 x 2 at the same 50 Hz control: a coarser
 # world, a candidate only); `conv_xla` runs the encoder convolutions as flax's nn.Conv
@@ -26,6 +28,7 @@ part() {  # one NAME -> its TrainConfig overrides (XLA_FLAGS=... words: flags to
     base)           echo "" ;;
     wide)           echo "num_envs=8192 num_steps=12 env.solver_ls_iterations=4" ;;
     wide16)         echo "num_envs=16384 num_steps=6 env.solver_ls_iterations=4" ;;
+    big16)          echo "num_envs=16384 num_steps=12 env.solver_ls_iterations=4 learner.num_minibatches=8" ;;
     bf16)           echo "learner.compute_dtype=bfloat16" ;;
     dt10)           echo "env.sim_dt=0.01 env.decimation=2" ;;
     ls2)            echo "env.solver_ls_iterations=2" ;;
@@ -36,7 +39,7 @@ part() {  # one NAME -> its TrainConfig overrides (XLA_FLAGS=... words: flags to
     wide_bf16)      echo "$(part wide) $(part bf16)" ;;
     wide_dt10)      echo "$(part wide) $(part dt10)" ;;
     wide_dt10_bf16) echo "$(part wide_dt10) $(part bf16)" ;;
-    *) echo "unknown variant $1 (base, wide, wide16, bf16, dt10, ls2, cg, flat, conv_xla, graphs, wide_bf16, wide_dt10, wide_dt10_bf16; join with +)" >&2; return 2 ;;
+    *) echo "unknown variant $1 (base, wide, wide16, big16, bf16, dt10, ls2, cg, flat, conv_xla, graphs, wide_bf16, wide_dt10, wide_dt10_bf16; join with +)" >&2; return 2 ;;
   esac
 }
 variant() {  # NAME[+NAME...] -> the overrides of all its parts (later ones win)
@@ -57,5 +60,5 @@ for n in "$@"; do
   # shellcheck disable=SC2086  # the overrides are words
   XLA_FLAGS="$flags" python3 -m dhal_jax.bench train --preset paper --iterations 5 $overrides >"$out" \
     || { echo "$n failed" >&2; continue; }
-  python3 -c "import json,sys; r=json.load(open(sys.argv[1])); print(sys.argv[2], 'iteration_s', round(r['iteration_s'],3), 'rollout_s', round(r['rollout_s'],3), 'learner_share', round(r['learner_share'],2), 'compile_s', round(r['compile_s']))" "$out" "$n"
+  python3 -c "import json,sys; r=json.load(open(sys.argv[1])); print(sys.argv[2], 'iteration_s', round(r['iteration_s'],3), 'per_98k_s', round(98304/r['train_env_steps_per_s'],3), 'rollout_s', round(r['rollout_s'],3), 'learner_share', round(r['learner_share'],2), 'compile_s', round(r['compile_s']))" "$out" "$n"
 done
