@@ -17,7 +17,7 @@
 # line-search iterations, `cg` the CG solver, `flat` the optimisers on raveled parameters
 # (learner.flat_optimizer), `graphs` an XLA flag, not a config: while loops and conditionals
 # (the scans, MJX's solver loop) also recorded into CUDA graphs, whose default leaves them out
-# (every kernel inside is then launched from the host). Names join with "+":
+# (each iteration then goes back to the host). Names join with "+":
 # wide_dt10_bf16+ls2+flat.
 # `train_speed.sh --overrides NAME` only prints NAME's overrides (no GPU needed).
 set -u
