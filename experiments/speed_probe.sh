@@ -11,7 +11,7 @@
 set -u
 [ -n "${PYTHONPATH:-}" ] || { . experiments/device_setup.sh || exit 1; }
 [ $# -gt 0 ] || set -- wide_bf16 wide_dt10_bf16+ls2+flat
-W="num_envs=8192 num_steps=12 env.solver_ls_iterations=4 learner.compute_dtype=bfloat16"
+W=$(bash experiments/train_speed.sh --overrides wide_bf16)   # the learner step at the baseline
 # shellcheck disable=SC2086  # the overrides are words
 [ "${PROBE_LEARNER:-1}" = 0 ] || { timeout 80 python3 -m dhal_jax.bench learner --preset paper --repeats 5 --variant '' \
   --variant learner.flat_optimizer=true $W >"$OUT/learner_flat.json" \
