@@ -6,7 +6,7 @@ measured apart (ahead-of-time ``lower().compile()``) and excluded from every rat
 timed call runs after one warm-up call and ends with ``block_until_ready``.
 
 env: raw MJX physics steps/s of the scene (``vmap(mjx.step)`` in a jitted ``lax.scan``,
-nominal model) and full ``env.step`` env-steps/s (random actions in [-3, 3], auto-reset
+nominal model, random joint targets per control step) and full ``env.step`` env-steps/s (random actions in [-3, 3], auto-reset
 included; skipped with ``--physics-only``), at each batch size. ``key=value`` overrides of
 ``EnvConfig`` (``env.KEY=`` of ``dhal_jax.train``) measure a variant:
 ``python -m dhal_jax.bench env --physics-only solver_iterations=3``.
@@ -68,14 +68,21 @@ def _timed(compiled, *args):
     return time.perf_counter() - start
 
 
-def physics_rollout(model, data, substeps):
-    """``substeps`` batched ``mjx.step`` calls in one scan (data has a leading env axis)."""
+def _physics_control_step(model, substeps, d, key):
+    """Random joint targets (as ``env.step`` sets them from actions in [-3, 3]), held for
+    ``substeps`` batched ``mjx.step`` calls: moving, varied contacts keep the solver
+    iterating as in training (a batch at rest converges in one Newton iteration)."""
+    action = jax.random.uniform(key, d.ctrl.shape, jnp.float32, -robot.ACTION_BOUND, robot.ACTION_BOUND)
+    d = d.replace(ctrl=jnp.asarray(robot.DEFAULT_POSE) + robot.ACTION_SCALE * action)
     step = jax.vmap(mjx.step, in_axes=(None, 0))
+    return jax.lax.scan(lambda d, _: (step(model, d), None), d, None, length=substeps)[0], None
 
-    def body(d, _):
-        return step(model, d), None
 
-    return jax.lax.scan(body, data, None, length=substeps)[0]
+def physics_rollout(model, data, key, steps, substeps):
+    """``steps`` control steps of ``substeps`` batched ``mjx.step`` calls each, in one scan
+    (data has a leading env axis; nominal model, no env logic)."""
+    body = functools.partial(_physics_control_step, model, substeps)
+    return jax.lax.scan(body, data, jax.random.split(key, steps))[0]
 
 
 def env_rollout(env, state, key, steps):
@@ -103,9 +110,10 @@ def bench_env(args) -> dict:
         reset, reset_compile = _compile(jax.vmap(env.reset), jax.random.split(key, n))
         state = reset(jax.random.split(key, n))
         substeps = args.steps * env.config.decimation
-        physics, physics_compile = _compile(lambda d: physics_rollout(env.model, d, substeps),
-                                            state.pipeline_state)
-        physics_s = _timed(physics, state.pipeline_state)
+        physics, physics_compile = _compile(
+            lambda d, k: physics_rollout(env.model, d, k, args.steps, env.config.decimation),
+            state.pipeline_state, key)
+        physics_s = _timed(physics, state.pipeline_state, key)
         row = {"envs": n, "physics_steps_per_s": n * substeps / physics_s,
                "physics_compile_s": physics_compile, "reset_compile_s": reset_compile}
         if not args.physics_only:
@@ -114,7 +122,7 @@ def bench_env(args) -> dict:
             row.update(env_steps_per_s=n * args.steps / env_s, env_compile_s=env_compile)
         results.append(row)
     return {"benchmark": "env", "scene": args.scene, "steps": args.steps,
-            "overrides": overrides,
+            "overrides": overrides, "physics_targets": "random",
             "decimation": env.config.decimation, **_platform(), "results": results}
 
 

@@ -119,8 +119,9 @@ def _jitted(cfg, learner_config):
 class CWorld:
     """The skateboard scene in C MuJoCo with the world's control loop (module docstring)."""
 
-    def __init__(self, cfg):
+    def __init__(self, cfg, on_substep=None):
         self.cfg = cfg
+        self.on_substep = on_substep        # called with (model, data) after every mj_step
         self.base = load_scene(cfg)
         self.model = load_scene(cfg)
         self.data = mujoco.MjData(self.model)
@@ -143,6 +144,8 @@ class CWorld:
             force = rolling_fn(d.xquat[deck], deck_linvel(d, self.idx), rolling_force)
             d.xfrc_applied[deck, :3] = np.asarray(force)
             mujoco.mj_step(m, d)
+            if self.on_substep is not None:
+                self.on_substep(m, d)
         return frame_from_mjdata(m, d, self.idx)
 
 
@@ -196,10 +199,12 @@ def run_episode(world: CWorld, params, learner_config, key, num_steps: int) -> d
 
 
 def evaluate_c(params, learner_config, base_env_config, scenario: str, episodes: int = 5,
-               seed: int = 0, seconds=None, cycle_period=None, command=DEFAULT_COMMAND) -> dict:
-    """``eval.summarize`` of ``episodes`` C MuJoCo episodes of ``scenario``."""
+               seed: int = 0, seconds=None, cycle_period=None, command=DEFAULT_COMMAND,
+               on_substep=None) -> dict:
+    """``eval.summarize`` of ``episodes`` C MuJoCo episodes of ``scenario`` (``on_substep``:
+    see ``CWorld``)."""
     cfg = scenario_config(base_env_config, scenario, seconds, cycle_period, command)
-    world = CWorld(cfg)
+    world = CWorld(cfg, on_substep)
     params = jax.tree.map(lambda x: jnp.asarray(np.asarray(x, np.float32)), params)
     keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
     runs = [run_episode(world, params, learner_config, k, cfg.episode_steps) for k in keys]

@@ -230,6 +230,26 @@ def test_sim2sim_agrees_with_mjx_eval(policy, tmp_path, capsys):
     assert sim2sim.main(["--checkpoint", str(run), "--scenario", "moon"]) == 2
 
 
+def test_solver_niter_counts_each_substep(policy, tmp_path, capsys):
+    """The C MuJoCo episode's solver iterations, one count per physics step after the first."""
+    from dhal_jax.experiments import solver_niter
+    s = solver_niter.niter_summary([1, 2, 4, 4], cap=4)
+    assert s["histogram"] == [0, 1, 1, 0, 2] and s["mean"] == 2.75 and s["at_cap"] == 0.5
+    assert s["batch_has_env_at_cap"]["4096"] == 1.0
+    assert solver_niter.niter_summary([1, 3], cap=4)["batch_has_env_at_cap"]["8192"] == 0.0
+    params, cfg = policy
+    run = save_fake_checkpoint(tmp_path / "run", params, cfg)
+    assert solver_niter.main(["--checkpoint", str(run), "--episodes", "1", "--seconds", "0.2"]) == 0
+    out = json.loads(capsys.readouterr().out)["ceramic"]
+    counts = out["solver_niter"]
+    steps = round(0.2 / EnvConfig().control_dt) * EnvConfig().decimation
+    falls = out["falls"]
+    assert len(counts["histogram"]) == EnvConfig().solver_iterations + 1
+    assert sum(counts["histogram"]) == counts["substeps"] and (falls or counts["substeps"] == steps - 1)
+    assert 1.0 <= counts["mean"] <= EnvConfig().solver_iterations
+    assert solver_niter.main(["--checkpoint", str(run), "--scenario", "moon"]) == 2
+
+
 def test_eval_table_rows_and_bad_input(tmp_path, capsys):
     from dhal_jax.experiments import eval_table
     summary = dict(success_rate=0.5, episodes=2, mean_distance=6.25, falls=1, mode_alignment_glide=0.9,

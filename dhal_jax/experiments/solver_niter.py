@@ -1,0 +1,61 @@
+"""How many Newton iterations a policy's episodes need: the batched solver loop's real length.
+
+MJX's outer solver loop is a ``jax.lax.while_loop`` that, vmapped over envs, runs until every
+env of the batch has converged (or ``solver_iterations`` is reached). This experiment plays a
+policy in C MuJoCo (``dhal_jax.sim2sim``: the same scene, solver settings and control loop;
+islands off, as MJX has none) and records ``mjData.solver_niter`` after every physics step:
+
+    python -m dhal_jax.experiments.solver_niter [--scenario ceramic] [--episodes 3]
+        [--seconds 10] [--checkpoint DIR] [--out F] [env.KEY=VALUE ...]
+
+Per scenario: the eval summary plus ``solver_niter`` - the histogram over 0..iterations, the
+mean, the share of substeps at the iteration cap and, from it, the chance that a batch of
+4096 or 8192 independent envs has at least one env at the cap (the loop then runs them all).
+Bad input prints one ``error: ...`` line and exits with status 2.
+"""
+
+import functools
+import sys
+
+import mujoco
+import numpy as np
+
+from dhal_jax.eval import evaluate_scenarios, json_main, parser
+from dhal_jax.sim2sim import evaluate_c
+
+BATCHES = (4096, 8192)
+
+
+def niter_summary(counts, cap: int) -> dict:
+    """Histogram, mean and at-cap shares of per-substep solver iteration counts."""
+    c = np.asarray(counts, np.int64)
+    at_cap = float((c >= cap).mean())
+    return {"substeps": int(c.size), "histogram": np.bincount(c, minlength=cap + 1).tolist(),
+            "mean": float(c.mean()), "at_cap": at_cap,
+            "batch_has_env_at_cap": {str(n): 1.0 - (1.0 - at_cap) ** n for n in BATCHES}}
+
+
+def evaluate_counting(params, learner_config, base_env_config, scenario, *args):
+    """``sim2sim.evaluate_c`` with the solver iterations of every substep counted."""
+    counts = []
+
+    def record(model, data):
+        island_off = mujoco.mjtDisableBit.mjDSBL_ISLAND     # MJX has no islands: switch them
+        if model.opt.disableflags & island_off:             # off after the world's first step
+            counts.append(int(data.solver_niter[0]))        # and count the steps after it
+        model.opt.disableflags |= island_off
+
+    summary = evaluate_c(params, learner_config, base_env_config, scenario, *args, on_substep=record)
+    summary["solver_niter"] = niter_summary(counts, base_env_config.solver_iterations)
+    return summary
+
+
+def main(argv=None) -> int:
+    p = parser("python -m dhal_jax.experiments.solver_niter")
+    p.description = "Newton iterations per physics step of a policy's C MuJoCo episodes."
+    p.set_defaults(scenario="ceramic", episodes=3, seconds=10.0)
+    return json_main(argv, p, functools.partial(evaluate_scenarios, evaluate_fn=evaluate_counting))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
