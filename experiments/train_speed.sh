@@ -14,7 +14,7 @@
 # `dt10` halves the physics substeps (sim_dt 0.01 x 2 at the same 50 Hz control: a coarser
 # world, a candidate only); `conv_xla` runs the encoder convolutions as flax's nn.Conv
 # (learner.encoder_conv=xla), the baseline of the default matmul-over-windows ones; `ls2` two
-# line-search iterations, `it3` three Newton iterations (a batch in motion runs all four),
+# line-search iterations, `iter3` three Newton iterations (a batch in motion runs all four),
 # `cg` the CG solver, `flat` the optimisers on raveled parameters
 # (learner.flat_optimizer), `graphs` an XLA flag, not a config: while loops and conditionals
 # (the scans, MJX's solver loop) also recorded into CUDA graphs, whose default leaves them out
@@ -33,7 +33,7 @@ part() {  # one NAME -> its TrainConfig overrides (XLA_FLAGS=... words: flags to
     bf16)           echo "learner.compute_dtype=bfloat16" ;;
     dt10)           echo "env.sim_dt=0.01 env.decimation=2" ;;
     ls2)            echo "env.solver_ls_iterations=2" ;;
-    it3)            echo "env.solver_iterations=3" ;;
+    iter3)          echo "env.solver_iterations=3" ;;
     cg)             echo "env.solver=cg" ;;
     flat)           echo "learner.flat_optimizer=true" ;;
     conv_xla)       echo "learner.encoder_conv=xla" ;;
@@ -41,7 +41,7 @@ part() {  # one NAME -> its TrainConfig overrides (XLA_FLAGS=... words: flags to
     wide_bf16)      echo "$(part wide) $(part bf16)" ;;
     wide_dt10)      echo "$(part wide) $(part dt10)" ;;
     wide_dt10_bf16) echo "$(part wide_dt10) $(part bf16)" ;;
-    *) echo "unknown variant $1 (base, wide, wide16, big16, bf16, dt10, ls2, it3, cg, flat, conv_xla, graphs, wide_bf16, wide_dt10, wide_dt10_bf16; join with +)" >&2; return 2 ;;
+    *) echo "unknown variant $1 (base, wide, wide16, big16, bf16, dt10, ls2, iter3, cg, flat, conv_xla, graphs, wide_bf16, wide_dt10, wide_dt10_bf16; join with +)" >&2; return 2 ;;
   esac
 }
 variant() {  # NAME[+NAME...] -> the overrides of all its parts (later ones win)
