@@ -15,7 +15,7 @@ MJCF_DIR = Path(__file__).resolve().parent.parent / "mjcf"
 YNN_OFF_FLAG = "--xla_cpu_experimental_ynn_fusion_type="
 
 
-def _jaxlib_version() -> tuple:
+def jaxlib_version() -> tuple:
     try:
         return tuple(int(p) for p in metadata.version("jaxlib").split(".")[:3])
     except (metadata.PackageNotFoundError, ValueError):
@@ -25,7 +25,7 @@ def _jaxlib_version() -> tuple:
 def _turn_off_cpu_ynn_fusion() -> None:
     """Add ``YNN_OFF_FLAG`` to XLA_FLAGS (read when JAX starts its backends) where it applies."""
     flags = os.environ.get("XLA_FLAGS", "")
-    if (0, 10, 2) <= _jaxlib_version() < (0, 12, 0) and "ynn_fusion_type" not in flags:
+    if (0, 10, 2) <= jaxlib_version() < (0, 12, 0) and "ynn_fusion_type" not in flags:
         os.environ["XLA_FLAGS"] = f"{flags} {YNN_OFF_FLAG}".strip()
 
 

@@ -6,8 +6,9 @@ measured apart (ahead-of-time ``lower().compile()``) and excluded from every rat
 timed call runs after one warm-up call and ends with ``block_until_ready``.
 
 env: raw MJX physics steps/s of the scene (``vmap(mjx.step)`` in a jitted ``lax.scan``,
-nominal model, random joint targets per control step) and full ``env.step`` env-steps/s (random actions in [-3, 3], auto-reset
-included; skipped with ``--physics-only``), at each batch size. ``key=value`` overrides of
+nominal model, random joint targets per control step) and full ``env.step`` env-steps/s
+(random actions in [-3, 3], auto-reset included; skipped with ``--physics-only``), at each
+batch size. ``key=value`` overrides of
 ``EnvConfig`` (``env.KEY=`` of ``dhal_jax.train``) measure a variant:
 ``python -m dhal_jax.bench env --physics-only solver_iterations=3``.
 
@@ -45,6 +46,7 @@ from dhal_jax.envs.mjx_quiet import mjx
 
 from dhal_jax.config_utils import ConfigError, fields_dict
 from dhal_jax.envs import make, robot
+from dhal_jax.envs.batching import vmap_envs
 
 
 def _platform() -> dict:
@@ -74,8 +76,8 @@ def _physics_control_step(model, substeps, d, key):
     iterating as in training (a batch at rest converges in one Newton iteration)."""
     action = jax.random.uniform(key, d.ctrl.shape, jnp.float32, -robot.ACTION_BOUND, robot.ACTION_BOUND)
     d = d.replace(ctrl=jnp.asarray(robot.DEFAULT_POSE) + robot.ACTION_SCALE * action)
-    step = jax.vmap(mjx.step, in_axes=(None, 0))
-    return jax.lax.scan(lambda d, _: (step(model, d), None), d, None, length=substeps)[0], None
+    step = functools.partial(mjx.step, model)
+    return jax.lax.scan(lambda d, _: (vmap_envs(step, d), None), d, None, length=substeps)[0], None
 
 
 def physics_rollout(model, data, key, steps, substeps):
@@ -87,12 +89,11 @@ def physics_rollout(model, data, key, steps, substeps):
 
 def env_rollout(env, state, key, steps):
     """``steps`` batched ``env.step`` calls with uniform random actions in one scan."""
-    step = jax.vmap(env.step)
     shape = (state.done.shape[0], robot.NUM_JOINTS)
 
     def body(s, k):
         action = jax.random.uniform(k, shape, jnp.float32, -robot.ACTION_BOUND, robot.ACTION_BOUND)
-        return step(s, action), None
+        return vmap_envs(env.step, s, action), None
 
     return jax.lax.scan(body, state, jax.random.split(key, steps))[0]
 

@@ -44,6 +44,7 @@ import numpy as np
 from dhal_jax import learner as learner_lib
 from dhal_jax.config_utils import fields_dict
 from dhal_jax.envs import make
+from dhal_jax.envs.batching import vmap_envs
 from dhal_jax.envs.math import quat_rotate_inverse
 from dhal_jax.envs.rewards import TERM_WEIGHTS
 from dhal_jax.envs.termination import CAUSES
@@ -128,7 +129,7 @@ def _scan_step(env, cfg, override, record_history, params, carry, t):
     extras = policy_extras(params, cfg, obs, info["mode"])
     if record_history:
         extras["history"] = obs["actor"]
-    nxt = jax.vmap(env.step)(state, action)
+    nxt = vmap_envs(env.step, state, action)
     rec = _record(state, nxt, action, info, extras, t, env.config.control_dt)
     return (nxt, key), rec
 

@@ -59,6 +59,7 @@ from flax import struct
 from dhal_jax import learner as learner_lib
 from dhal_jax import parallel
 from dhal_jax.config_utils import ConfigError, check, fields_dict, parse_value, replace_checked, to_dict
+from dhal_jax.envs.batching import vmap_envs
 from dhal_jax.envs.types import State
 from dhal_jax.io.checkpoints import CheckpointError, Checkpointer, load_policy
 from dhal_jax.io.metrics import GROUPS, MetricsLogger, RateMeter, progress_line
@@ -308,7 +309,7 @@ def rollout_step(params, k_roll, env_ids, env, lcfg, carry, t):
     with jax.named_scope("act"):
         action, info = jax.vmap(learner_lib.act, in_axes=(None, 0, 0, None))(params, obs, keys, lcfg)
     with jax.named_scope("env_step"):
-        nxt = parallel.match_varying(jax.vmap(env.step)(env_state, action), env_state)
+        nxt = parallel.match_varying(vmap_envs(env.step, env_state, action), env_state)
     reward = _stack_groups(nxt.reward)
     done = nxt.done
     ep_ret = ep_ret + reward
