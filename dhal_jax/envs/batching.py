@@ -7,9 +7,10 @@ splits a large batch into chunks on XLA's CPU thread pool and waits for them, an
 factorisations running at once can occupy every worker of a small pool while waiting
 (seen in gdb on 2 cores: both workers in ``CholeskyFactorization`` ->
 ``BlockingCounter::Wait``; the 128-env smoke trainer hung in 3 of 3 runs, the bench at 64
-envs in 5 of 6). jaxlib 0.11 no longer fans the batch out. There the batch is stepped in
-chunks of at most ``CPU_CHUNK`` envs, one chunk after another (``lax.map`` over vmapped
-chunks): the same per-env computation, at a modest cost in CPU parallelism.
+envs in 5 of 6). jaxlib 0.11 no longer fans the batch out. On the CPU with jaxlib < 0.11
+the batch is therefore stepped in chunks of at most ``CPU_CHUNK`` envs, one chunk after
+another (``lax.map`` over vmapped chunks): the same per-env computation, at a modest cost
+in CPU parallelism.
 """
 
 import jax
