@@ -38,6 +38,8 @@ def parse_value(text: str, current: Any) -> Any:
         try:
             value = json.loads(text if text.startswith("[") else f"[{text}]")
         except json.JSONDecodeError:
+            if all(isinstance(v, str) for v in current):    # a list of names: a,b,c
+                return tuple(v.strip() for v in text.split(",") if v.strip())
             raise ConfigError(f"expected a comma-separated list, got {text!r}") from None
         return tuple(value)
     if current is None:

@@ -15,7 +15,9 @@
 # world, a candidate only); `conv_xla` runs the encoder convolutions as flax's nn.Conv
 # (learner.encoder_conv=xla), the baseline of the default matmul-over-windows ones; `ls2` two
 # line-search iterations, `iter3` three Newton iterations (a batch in motion runs all four),
-# `cg` the CG solver, `flat` the optimisers on raveled parameters
+# `cg` the CG solver, `lean` the scene without its rarely touching contact pairs (the three
+# shin-deck pairs and trunk-floor: 20 of MJX's 74 constraint rows; a coarser world, a
+# candidate only), `flat` the optimisers on raveled parameters
 # (learner.flat_optimizer), `graphs` an XLA flag, not a config: while loops and conditionals
 # (the scans, MJX's solver loop) also recorded into CUDA graphs, whose default leaves them out
 # (each iteration then goes back to the host). Names join with "+":
@@ -35,13 +37,14 @@ part() {  # one NAME -> its TrainConfig overrides (XLA_FLAGS=... words: flags to
     ls2)            echo "env.solver_ls_iterations=2" ;;
     iter3)          echo "env.solver_iterations=3" ;;
     cg)             echo "env.solver=cg" ;;
+    lean)           echo "env.contact_pairs_off=FR_calf-deck,RR_calf-deck,RL_calf-deck,trunk-floor" ;;
     flat)           echo "learner.flat_optimizer=true" ;;
     conv_xla)       echo "learner.encoder_conv=xla" ;;
     graphs)         echo "XLA_FLAGS=$GRAPHS" ;;
     wide_bf16)      echo "$(part wide) $(part bf16)" ;;
     wide_dt10)      echo "$(part wide) $(part dt10)" ;;
     wide_dt10_bf16) echo "$(part wide_dt10) $(part bf16)" ;;
-    *) echo "unknown variant $1 (base, wide, wide16, big16, bf16, dt10, ls2, iter3, cg, flat, conv_xla, graphs, wide_bf16, wide_dt10, wide_dt10_bf16; join with +)" >&2; return 2 ;;
+    *) echo "unknown variant $1 (base, wide, wide16, big16, bf16, dt10, ls2, iter3, cg, lean, flat, conv_xla, graphs, wide_bf16, wide_dt10, wide_dt10_bf16; join with +)" >&2; return 2 ;;
   esac
 }
 variant() {  # NAME[+NAME...] -> the overrides of all its parts (later ones win)

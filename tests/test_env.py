@@ -285,6 +285,35 @@ def test_solver_settings_reach_the_model():
     assert load_scene(EnvConfig()).opt.solver == mujoco.mjtSolver.mjSOL_NEWTON
 
 
+def test_contact_pairs_off_leave_the_rest_of_the_world_as_it_was():
+    """Dropped pairs leave the model (and MJX's fixed constraint rows: 4 pyramid edges per
+    contact); while they do not touch, the world steps exactly as before; unknown names fail."""
+    import mujoco
+    from dhal_jax.config_utils import parse_value
+    from dhal_jax.envs.mjx_quiet import mjx
+    from dhal_jax.envs.sim import load_scene
+
+    calves = parse_value("FR_calf-deck, RR_calf-deck,RL_calf-deck", EnvConfig().contact_pairs_off)
+    assert calves == ("FR_calf-deck", "RR_calf-deck", "RL_calf-deck")
+    full, lean = load_scene(EnvConfig()), load_scene(EnvConfig(contact_pairs_off=calves))
+    assert lean.npair == full.npair - 3 and "FR_calf-deck" not in {lean.pair(i).name for i in range(lean.npair)}
+    rows = [mjx.make_data(m)._impl.efc_type.shape[0] for m in (full, lean)]
+    assert rows[0] - rows[1] == 3 * 4
+    qpos = []
+    for m in (full, lean):
+        d = mujoco.MjData(m)
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        mujoco.mj_step(m, d, 100)                  # holding the keyframe's pose
+        qpos.append(d.qpos.copy())
+    np.testing.assert_array_equal(qpos[0], qpos[1])
+    with pytest.raises(ConfigError, match="has no contact pair trunk-deck"):
+        load_scene(EnvConfig(contact_pairs_off=("trunk-deck",)))
+    with pytest.raises(ConfigError, match="contact pair names"):
+        EnvConfig(contact_pairs_off=(1,))
+    with pytest.raises(ConfigError, match="contact pair names"):
+        EnvConfig(contact_pairs_off="trunk-floor")
+
+
 def test_failure_reports_its_cause(env, pair, step_fn):
     """Env 0 rolled 1.4 rad (robot and the board on its FL ball joint, lifted clear of the
     ground): a trunk- and board-tilt failure, headings still equal; env 1 runs on."""

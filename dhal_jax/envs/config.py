@@ -55,6 +55,9 @@ class EnvConfig:
     solver_iterations: int = 4          # MJX solver; 2 lets the robot sink through the deck
     solver_ls_iterations: int = 8
     solver: str = "newton"              # MJX constraint solver: "newton" (reference-like) or "cg"
+    # Contact pairs (their MJCF <pair> names) left out of the scene: a coarser world that
+    # MJX's fixed-size solver steps faster (every pair costs constraint rows, touching or not)
+    contact_pairs_off: tuple = ()
     # --- commands ---
     cmd_vx_range: tuple = (-1.6, 1.6)
     cmd_yaw_range: tuple = (-0.8, 0.8)
@@ -126,6 +129,9 @@ class EnvConfig:
         check(self.solver_iterations >= 1, f"solver_iterations must be >= 1, got {self.solver_iterations}")
         check(self.solver_ls_iterations >= 1, f"solver_ls_iterations must be >= 1, got {self.solver_ls_iterations}")
         check(self.solver in SOLVERS, f"unknown solver {self.solver!r}; choose one of {', '.join(SOLVERS)}")
+        check(isinstance(self.contact_pairs_off, tuple)
+              and all(isinstance(n, str) for n in self.contact_pairs_off),
+              f"contact_pairs_off must be contact pair names, got {self.contact_pairs_off!r}")
         check(0.0 <= self.glide_reset_fraction <= 1.0,
               f"glide_reset_fraction must be in [0, 1], got {self.glide_reset_fraction}")
         for name in ("cmd_vx_range", "cmd_yaw_range", "friction_range", "added_mass_range",

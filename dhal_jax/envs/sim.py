@@ -18,6 +18,7 @@ import numpy as np
 from dhal_jax.envs.mjx_quiet import mjx
 
 from dhal_jax import MJCF_DIR
+from dhal_jax.config_utils import check
 from dhal_jax.envs import robot
 from dhal_jax.envs.types import SimFrame
 
@@ -32,8 +33,20 @@ def scene_path(scene: str):
 
 
 def load_scene(cfg) -> mujoco.MjModel:
-    """MjModel of ``cfg.scene`` with the EnvConfig's timestep, solver and its iterations."""
-    model = mujoco.MjModel.from_xml_path(str(scene_path(cfg.scene)))
+    """MjModel of ``cfg.scene`` with the EnvConfig's timestep, solver and its iterations, less
+    the contact pairs ``cfg.contact_pairs_off`` (ConfigError naming any the scene lacks)."""
+    path = str(scene_path(cfg.scene))
+    if cfg.contact_pairs_off:
+        spec = mujoco.MjSpec.from_file(path)
+        pairs = {p.name: p for p in spec.pairs}
+        unknown = [n for n in cfg.contact_pairs_off if n not in pairs]
+        check(not unknown, f"scene {cfg.scene!r} has no contact pair {', '.join(unknown)}; "
+                           f"its pairs: {', '.join(pairs)}")
+        for name in set(cfg.contact_pairs_off):
+            spec.delete(pairs[name])
+        model = spec.compile()
+    else:
+        model = mujoco.MjModel.from_xml_path(path)
     model.opt.timestep = cfg.sim_dt
     model.opt.solver = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}[cfg.solver]
     model.opt.iterations = cfg.solver_iterations

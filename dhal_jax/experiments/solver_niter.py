@@ -1,4 +1,4 @@
-"""How many Newton iterations a policy's episodes need: the batched solver loop's real length.
+"""How many Newton iterations a policy's episodes need, and on how many constraint rows.
 
 MJX's outer solver loop is a ``jax.lax.while_loop`` that, vmapped over envs, runs until every
 env of the batch has converged (or ``solver_iterations`` is reached). This experiment plays a
@@ -10,15 +10,20 @@ islands off, as MJX has none) and records ``mjData.solver_niter`` after every ph
 
 Per scenario: the eval summary plus ``solver_niter`` - the histogram over 0..iterations, the
 mean, the share of substeps at the iteration cap and, from it, the chance that a batch of
-4096 or 8192 independent envs has at least one env at the cap (the loop then runs them all).
+4096 or 8192 independent envs has at least one env at the cap (the loop then runs them all);
+and ``constraints`` - the constraint rows C MuJoCo solves per substep (mean, max) against the
+fixed rows of MJX's batched solver (every contact pair and joint limit, in contact or not),
+with the share of substeps in which each contact pair touches.
 Bad input prints one ``error: ...`` line and exits with status 2.
 """
 
+import collections
 import functools
 import sys
 
 import mujoco
 import numpy as np
+from mujoco import mjx
 
 from dhal_jax.eval import evaluate_scenarios, json_main, parser
 from dhal_jax.sim2sim import evaluate_c
@@ -35,24 +40,44 @@ def niter_summary(counts, cap: int) -> dict:
             "batch_has_env_at_cap": {str(n): 1.0 - (1.0 - at_cap) ** n for n in BATCHES}}
 
 
+def constraint_summary(rows, pair_steps, mjx_rows: int) -> dict:
+    """Active constraint rows per substep against MJX's fixed ``mjx_rows``, and the share of
+    substeps in which each contact pair (``pair_steps``: name -> substeps) touches."""
+    r = np.asarray(rows, np.int64)
+    return {"mjx_rows": int(mjx_rows), "rows_mean": float(r.mean()), "rows_max": int(r.max()),
+            "pair_contact_share": {k: v / r.size for k, v in
+                                   sorted(pair_steps.items(), key=lambda kv: -kv[1])}}
+
+
+def _pair_name(model, contact) -> str:
+    name = functools.partial(mujoco.mj_id2name, model, mujoco.mjtObj.mjOBJ_GEOM)
+    return f"{name(contact.geom1)}-{name(contact.geom2)}"
+
+
 def evaluate_counting(params, learner_config, base_env_config, scenario, *args):
-    """``sim2sim.evaluate_c`` with the solver iterations of every substep counted."""
-    counts = []
+    """``sim2sim.evaluate_c`` with the solver iterations, constraint rows and touching contact
+    pairs of every substep counted."""
+    counts, rows, pair_steps, mjx_rows = [], [], collections.Counter(), []
 
     def record(model, data):
         island_off = mujoco.mjtDisableBit.mjDSBL_ISLAND     # MJX has no islands: switch them
         if model.opt.disableflags & island_off:             # off after the world's first step
             counts.append(int(data.solver_niter[0]))        # and count the steps after it
+            rows.append(int(data.nefc))
+            pair_steps.update({_pair_name(model, data.contact[i]) for i in range(data.ncon)})
+        else:
+            mjx_rows.append(mjx.make_data(model)._impl.efc_type.shape[0])
         model.opt.disableflags |= island_off
 
     summary = evaluate_c(params, learner_config, base_env_config, scenario, *args, on_substep=record)
     summary["solver_niter"] = niter_summary(counts, base_env_config.solver_iterations)
+    summary["constraints"] = constraint_summary(rows, pair_steps, mjx_rows[0])
     return summary
 
 
 def main(argv=None) -> int:
     p = parser("python -m dhal_jax.experiments.solver_niter")
-    p.description = "Newton iterations per physics step of a policy's C MuJoCo episodes."
+    p.description = "Newton iterations and constraint rows per physics step of a policy's C MuJoCo episodes."
     p.set_defaults(scenario="ceramic", episodes=3, seconds=10.0)
     return json_main(argv, p, functools.partial(evaluate_scenarios, evaluate_fn=evaluate_counting))
 
