@@ -23,8 +23,8 @@ import sys
 
 import mujoco
 import numpy as np
-from mujoco import mjx
 
+from dhal_jax.envs.mjx_quiet import mjx
 from dhal_jax.eval import evaluate_scenarios, json_main, parser
 from dhal_jax.sim2sim import evaluate_c
 
