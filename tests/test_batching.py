@@ -15,9 +15,19 @@ def _one_env(state, action):
 def test_chunk_size(monkeypatch):
     monkeypatch.setattr(batching, "jaxlib_version", lambda: (0, 10, 2))
     assert jax.default_backend() == "cpu"
-    assert [batching.chunk_size(n) for n in (8, 32, 64, 100, 37)] == [8, 32, 32, 25, 1]
+    assert [batching.chunk_size(n) for n in (8, 30, 32, 64, 128, 100, 37)] == [8, 30, 16, 16, 16, 25, 1]
     monkeypatch.setattr(batching, "jaxlib_version", lambda: (0, 11, 2))
     assert batching.chunk_size(100) == 100
+
+
+def test_cpu_chunk_keeps_the_scene_factorisations_inline():
+    """A chunk of CPU_CHUNK envs factorises its nv x nv matrices below jaxlib 0.10's split
+    cost, one env more does not (so the chunk is as large as it can safely be)."""
+    from dhal_jax.envs.config import EnvConfig
+    from dhal_jax.envs.sim import load_scene
+
+    cost = load_scene(EnvConfig()).nv ** 3 // 3
+    assert batching.CPU_CHUNK * cost < batching.LAPACK_INLINE_COST <= (batching.CPU_CHUNK + 1) * cost
 
 
 def test_chunked_equals_vmap(monkeypatch):

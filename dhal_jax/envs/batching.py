@@ -1,24 +1,28 @@
 """``vmap_envs``: a function of one env applied to a batch of envs (leading axis).
 
 On a GPU (and with jaxlib >= 0.11) this is ``jax.vmap``. On the CPU with jaxlib 0.10.x
-(Python 3.11) a vmapped MJX step of more than about 32 envs can hang for good: jaxlib's
-batched LAPACK Cholesky (MJX factorises the mass matrix and the Newton Hessian with it)
-splits a large batch into chunks on XLA's CPU thread pool and waits for them, and two such
-factorisations running at once can occupy every worker of a small pool while waiting
-(seen in gdb on 2 cores: both workers in ``CholeskyFactorization`` ->
-``BlockingCounter::Wait``; the 128-env smoke trainer hung in 3 of 3 runs, the bench at 64
-envs in 5 of 6). jaxlib 0.11 no longer fans the batch out. On the CPU with jaxlib < 0.11
-the batch is therefore stepped in chunks of at most ``CPU_CHUNK`` envs, one chunk after
-another (``lax.map`` over vmapped chunks): the same per-env computation, at a modest cost
-in CPU parallelism.
+(Python 3.11) a vmapped MJX step of more than 30 envs can hang for good: jaxlib's batched
+LAPACK Cholesky (MJX factorises the mass matrix and the Newton Hessian with it) splits a batch
+into chunks on XLA's CPU thread pool and waits for them, and two such factorisations running
+at once can occupy every worker of a small pool while waiting (seen in gdb on 2 cores: both
+workers in ``CholeskyFactorization`` -> ``BlockingCounter::Wait``; the 128-env smoke trainer
+hung in 3 of 3 runs, the bench at 64 envs in 5 of 6 and at 32 envs in 2 of 3). It splits only
+when the batch's cost, ``batch * n**3 / 3`` for n x n matrices, reaches 200,000 (read off
+jaxlib 0.10.2's ``_lapack.so``; jaxlib 0.11 never splits): for this scene's n = nv = 27 from
+31 matrices on. On the CPU with jaxlib < 0.11 the batch is therefore stepped in chunks of at
+most ``CPU_CHUNK`` envs, one chunk after another (``lax.map`` over vmapped chunks): the same
+per-env computation, each factorisation done inline, at a modest cost in CPU parallelism.
 """
 
 import jax
 
 from dhal_jax import jaxlib_version
 
-#: the most envs one vmapped MJX step takes on the CPU with jaxlib < 0.11
-CPU_CHUNK = 32
+#: jaxlib 0.10's LAPACK kernels run a batch inline below this cost (module docstring)
+LAPACK_INLINE_COST = 200_000
+#: the most envs one vmapped MJX step takes on the CPU with jaxlib < 0.11: the largest batch
+#: of the scene's 27 x 27 factorisations that stays below LAPACK_INLINE_COST
+CPU_CHUNK = 30
 
 
 def chunk_size(num_envs: int) -> int:
