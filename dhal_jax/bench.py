@@ -108,7 +108,7 @@ def bench_env(args) -> dict:
     key = jax.random.PRNGKey(args.seed)
     results = []
     for n in args.envs:
-        reset, reset_compile = _compile(jax.vmap(env.reset), jax.random.split(key, n))
+        reset, reset_compile = _compile(lambda keys: vmap_envs(env.reset, keys), jax.random.split(key, n))
         state = reset(jax.random.split(key, n))
         substeps = args.steps * env.config.decimation
         physics, physics_compile = _compile(

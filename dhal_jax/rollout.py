@@ -135,7 +135,7 @@ def _scan_step(env, cfg, override, record_history, params, carry, t):
 
 
 def _rollout(env, cfg, num_envs, num_steps, override, record_history, params, key):
-    state = jax.vmap(env.reset)(jax.random.split(key, num_envs))
+    state = vmap_envs(env.reset, jax.random.split(key, num_envs))
     initial = {"base_pos": state.info["sim"].base_pos, "qpos": state.pipeline_state.qpos,
                "sim": state.info["sim"]}
     step = functools.partial(_scan_step, env, cfg, override, record_history, params)

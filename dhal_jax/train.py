@@ -257,7 +257,7 @@ def reset_env_batch(cfg: TrainConfig, env, key):
     """All ``cfg.num_envs`` envs started from ``key`` (one key per global env index), each
     at a random step of its first episode (``env.start``), so the batch is not in lockstep."""
     env_ids = jnp.arange(cfg.num_envs, dtype=jnp.int32)
-    return jax.jit(jax.vmap(env.start))(env_keys(key, env_ids))
+    return jax.jit(lambda keys: vmap_envs(env.start, keys))(env_keys(key, env_ids))
 
 
 def init_train_state(cfg: TrainConfig, env) -> TrainState:
