@@ -250,7 +250,7 @@ def test_solver_niter_counts_each_substep(policy, tmp_path, capsys):
     rows = out["constraints"]       # MJX: 15 contacts x 4 pyramid edges, 14 limited joints
     assert rows["mjx_rows"] == 15 * 4 + 14 and 0 < rows["rows_mean"] <= rows["rows_max"] <= rows["mjx_rows"]
     shares = rows["pair_contact_share"]
-    assert shares and all(0.0 < v <= 1.0 for v in shares.values()) and "floor-wheel_fl" in shares
+    assert shares and all(0.0 < v <= 1.0 for v in shares.values()) and "wheel_fl-floor" in shares
     c = solver_niter.constraint_summary([10, 30], {"a-b": 1, "c-d": 2}, mjx_rows=74)
     assert c["rows_mean"] == 20.0 and c["rows_max"] == 30 and list(c["pair_contact_share"]) == ["c-d", "a-b"]
     assert solver_niter.main(["--checkpoint", str(run), "--scenario", "moon"]) == 2

@@ -49,29 +49,31 @@ def constraint_summary(rows, pair_steps, mjx_rows: int) -> dict:
                                    sorted(pair_steps.items(), key=lambda kv: -kv[1])}}
 
 
-def _pair_name(model, contact) -> str:
-    name = functools.partial(mujoco.mj_id2name, model, mujoco.mjtObj.mjOBJ_GEOM)
-    return f"{name(contact.geom1)}-{name(contact.geom2)}"
+def pair_names(model) -> dict:
+    """``{frozenset((geom1, geom2)): <pair> name}`` of the model's contact pairs."""
+    return {frozenset((int(model.pair_geom1[i]), int(model.pair_geom2[i]))): model.pair(i).name
+            for i in range(model.npair)}
 
 
 def evaluate_counting(params, learner_config, base_env_config, scenario, *args):
     """``sim2sim.evaluate_c`` with the solver iterations, constraint rows and touching contact
     pairs of every substep counted."""
-    counts, rows, pair_steps, mjx_rows = [], [], collections.Counter(), []
+    counts, rows, pair_steps, scene = [], [], collections.Counter(), {}
 
     def record(model, data):
         island_off = mujoco.mjtDisableBit.mjDSBL_ISLAND     # MJX has no islands: switch them
         if model.opt.disableflags & island_off:             # off after the world's first step
             counts.append(int(data.solver_niter[0]))        # and count the steps after it
             rows.append(int(data.nefc))
-            pair_steps.update({_pair_name(model, data.contact[i]) for i in range(data.ncon)})
-        else:
-            mjx_rows.append(mjx.make_data(model)._impl.efc_type.shape[0])
+            names = scene["pairs"]
+            pair_steps.update({names[frozenset(data.contact[i].geom)] for i in range(data.ncon)})
+        elif not scene:
+            scene.update(pairs=pair_names(model), mjx_rows=mjx.make_data(model)._impl.efc_type.shape[0])
         model.opt.disableflags |= island_off
 
     summary = evaluate_c(params, learner_config, base_env_config, scenario, *args, on_substep=record)
     summary["solver_niter"] = niter_summary(counts, base_env_config.solver_iterations)
-    summary["constraints"] = constraint_summary(rows, pair_steps, mjx_rows[0])
+    summary["constraints"] = constraint_summary(rows, pair_steps, scene["mjx_rows"])
     return summary
 
 
