@@ -17,7 +17,7 @@ variant() {  # NAME -> EnvConfig overrides of that variant
     ls2)       echo "solver_ls_iterations=2" ;;
     cg4_ls4)   echo "solver=cg solver_iterations=4 solver_ls_iterations=4" ;;
     cg8_ls4)   echo "solver=cg solver_iterations=8 solver_ls_iterations=4" ;;
-    lean)      echo "contact_pairs_off=FR_calf-deck,RR_calf-deck,RL_calf-deck,trunk-floor" ;;
+    lean)      bash experiments/train_speed.sh --overrides lean | sed 's/env\.//g' ;;   # the same pairs
     ls4_lean)  echo "solver_ls_iterations=4 $(variant lean)" ;;
     *) echo "unknown variant $1 (base, iter3, ls4, iter3_ls4, ls2, cg4_ls4, cg8_ls4, lean, ls4_lean)" >&2; return 2 ;;
   esac

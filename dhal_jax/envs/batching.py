@@ -34,6 +34,7 @@ def chunk_size(num_envs: int) -> int:
 
 
 def _split(x, size):
+    # not lax.map(batch_size=): its reshape(-1, ...) fails on MJX's zero-size leaves
     return x.reshape((x.shape[0] // size, size) + x.shape[1:])
 
 
