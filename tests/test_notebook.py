@@ -1,5 +1,6 @@
 """The quickstart notebook runs end to end (tiny settings via DHAL_NOTEBOOK_FAST=1)."""
 
+import json
 import os
 from pathlib import Path
 
@@ -15,6 +16,8 @@ def test_notebooks_are_valid():
         nb = nbformat.read(NOTEBOOKS / name, as_version=4)
         nbformat.validate(nb)
         assert not any(c.get("outputs") for c in nb.cells if c.cell_type == "code")   # stored clean
+        stored = json.loads((NOTEBOOKS / name).read_text())
+        assert all("id" in c for c in stored["cells"]), f"{name}: a cell without an id (nbformat 4.5)"
 
 
 def test_quickstart_executes(tmp_path, monkeypatch):
