@@ -11,24 +11,25 @@ set -u
 export XLA_PYTHON_CLIENT_PREALLOCATE=false
 out=${OUT:-/tmp/device_eval}; mkdir -p "$out" /tmp/device_eval_logs
 pids=(); labels=()
+check_job() {  # LABEL CHECKPOINT [overrides...]: every job is checked before any starts
+  [ $# -ge 2 ] || { echo "error: a job needs LABEL CHECKPOINT, got '$*'" >&2; return 1; }
+  [ -e "$2" ] || { echo "error: job $1: no checkpoint $2" >&2; return 1; }
+}
 launch() {  # LABEL CHECKPOINT [overrides...]
   local label=$1 ckpt=$2; shift 2
-  [ -e "$ckpt" ] || { echo "error: job $label: no checkpoint $ckpt" >&2; return 1; }
   python3 -m dhal_jax.eval --checkpoint "$ckpt" --scenario "${SCENARIO:-all}" \
     --episodes "${EPISODES:-100}" --seed 0 --out "$out/$label.json" "$@" \
     >/dev/null 2>"/tmp/device_eval_logs/$label.log" &
   pids+=($!); labels+=("$label")
 }
-job=()
-for arg in "$@" +; do
-  if [ "$arg" = + ]; then
-    [ ${#job[@]} -ge 2 ] || { echo "error: a job needs LABEL CHECKPOINT, got '${job[*]}'" >&2; exit 2; }
-    launch "${job[@]}" || exit 2
-    job=()
-  else
-    job+=("$arg")
-  fi
-done
+each_job() {  # FUNCTION ARGS...: FUNCTION on each `+`-separated job of ARGS
+  local fn=$1 arg job=(); shift
+  for arg in "$@" +; do
+    if [ "$arg" = + ]; then "$fn" "${job[@]}" || return 1; job=(); else job+=("$arg"); fi
+  done
+}
+each_job check_job "$@" || exit 2
+each_job launch "$@"
 status=0
 for i in "${!pids[@]}"; do
   wait "${pids[$i]}" || status=1
