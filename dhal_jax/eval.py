@@ -210,12 +210,17 @@ def summarize(initial: dict, rec: dict) -> dict:
     }
 
 
+def check_episodes(episodes: int) -> None:
+    """ConfigError unless ``episodes`` (an evaluation's batch of episodes) is >= 1."""
+    check(episodes >= 1, f"--episodes must be >= 1, got {episodes}")
+
+
 def evaluate(params, learner_config, base_env_config, scenario: str, episodes: int = 10,
              seed: int = 0, seconds=None, cycle_period=None, command=DEFAULT_COMMAND) -> dict:
     """Summary of ``episodes`` deterministic episodes of ``scenario`` (one per env, in parallel)."""
     from dhal_jax.rollout import cached_env, run_episodes
 
-    check(episodes >= 1, f"--episodes must be >= 1, got {episodes}")
+    check_episodes(episodes)
     cfg = scenario_config(base_env_config, scenario, seconds, cycle_period, command)
     env = cached_env("skateboard", cfg)
     initial, rec = run_episodes(env, params, learner_config, jax.random.PRNGKey(seed), episodes,

@@ -32,7 +32,7 @@ from dhal_jax.envs.sim import SceneIndex, load_scene
 from dhal_jax.envs.skateboard import RESET_KEYS
 from dhal_jax.envs.termination import CAUSES, termination_causes
 from dhal_jax.envs.types import SimFrame
-from dhal_jax.eval import DEFAULT_COMMAND, parser, run_cli, scenario_config, summarize
+from dhal_jax.eval import DEFAULT_COMMAND, check_episodes, parser, run_cli, scenario_config, summarize
 from dhal_jax.learner import act
 
 
@@ -203,6 +203,7 @@ def evaluate_c(params, learner_config, base_env_config, scenario: str, episodes:
                on_substep=None) -> dict:
     """``eval.summarize`` of ``episodes`` C MuJoCo episodes of ``scenario`` (``on_substep``:
     see ``CWorld``)."""
+    check_episodes(episodes)
     cfg = scenario_config(base_env_config, scenario, seconds, cycle_period, command)
     world = CWorld(cfg, on_substep)
     params = jax.tree.map(lambda x: jnp.asarray(np.asarray(x, np.float32)), params)

@@ -666,7 +666,11 @@ def resolve_cli(argv) -> tuple:
     """``(cfg, run_dir, resume)`` from the command line; raises ConfigError/CheckpointError."""
     args = _parser().parse_args(argv)
     overrides = parse_overrides(args.overrides)
-    devices = parallel.resolve_devices(args.devices)
+    requested = args.devices
+    if "devices" in overrides:      # `devices=N` is `--devices N`: checked against the machine
+        check(requested is None, "give the device count once: --devices N or devices=N")
+        requested = parse_value(overrides.pop("devices"), 1)
+    devices = parallel.resolve_devices(requested)
     if args.resume:
         check(args.preset is None and args.out is None, "--resume takes neither --preset nor --out")
         run_dir = Path(args.resume)

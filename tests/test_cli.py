@@ -29,6 +29,8 @@ def run_cli(*args, module="dhal_jax.train"):
     (["--preset", "toy", "learner.learning_rate=-0.001"], "learning_rate must be > 0"),
     (["--preset", "toy", "num_steps=abc"], "expected an integer"),
     (["--resume", "no/such/run"], "no config.json"),
+    (["--preset", "toy", "devices=3"], "--devices must be in [1, 1], got 3"),   # was ignored
+    (["--preset", "toy", "--devices", "1", "devices=1"], "give the device count once"),
 ])
 def test_bad_input_exits_2_with_one_line(tmp_path, args, message):
     out = tmp_path / "run"

@@ -228,6 +228,10 @@ def test_sim2sim_agrees_with_mjx_eval(policy, tmp_path, capsys):
                          "--seconds", "0.2"]) == 0
     assert "ceramic" in json.loads(capsys.readouterr().out)
     assert sim2sim.main(["--checkpoint", str(run), "--scenario", "moon"]) == 2
+    capsys.readouterr()
+    for n in ("0", "-1"):        # used to end in a traceback (no episode to stack)
+        assert sim2sim.main(["--checkpoint", str(run), "--scenario", "ceramic", "--episodes", n]) == 2
+        assert capsys.readouterr().err == f"error: --episodes must be >= 1, got {n}\n"
 
 
 def test_solver_niter_counts_each_substep(policy, tmp_path, capsys):

@@ -61,7 +61,7 @@ def test_tsne_rejects_tiny_input():
         plots.tsne(np.zeros((3, 2)))
 
 
-def test_training_curves(tmp_path):
+def test_training_curves(tmp_path, capsys):
     metrics = tmp_path / "metrics.jsonl"
     metrics.write_text("\n".join(json.dumps({"iteration": i, "env_steps": 100 * i, "reward/glide": 0.1 * i,
                                              "reward/push": 0.2, "reward/sim2real": -0.1, "lr": 1e-3})
@@ -71,7 +71,9 @@ def test_training_curves(tmp_path):
     assert _is_png(plots.plot_training_curves(tmp_path / "curves.png", metrics))
     assert plots.main([str(tmp_path), "--out", str(tmp_path / "cli.png")]) == 0
     assert _is_png(tmp_path / "cli.png")
+    capsys.readouterr()
     assert plots.main([str(tmp_path / "missing")]) == 2
+    assert capsys.readouterr().err == f"error: no metrics.jsonl in {tmp_path / 'missing'}\n"
     bad = tmp_path / "bad.jsonl"
     bad.write_text('{"lr": 1}\n')
     with pytest.raises(ValueError, match="no reward-group"):

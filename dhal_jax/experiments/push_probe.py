@@ -24,9 +24,9 @@ import numpy as np
 
 from dhal_jax.config_utils import check
 from dhal_jax.envs import robot
-from dhal_jax.eval import (DEFAULT_COMMAND, RIGHT_FEET, OneLineParser, alive_mask, json_main,
-                           load_skateboard_policy, parse_command, parse_env_overrides, scenario_config,
-                           summarize)
+from dhal_jax.eval import (DEFAULT_COMMAND, RIGHT_FEET, OneLineParser, alive_mask, check_episodes,
+                           json_main, load_skateboard_policy, parse_command, parse_env_overrides,
+                           scenario_config, summarize)
 from dhal_jax.experiments.pose_rewards import hold_action
 from dhal_jax.rollout import REWARD_TERMS, PushOverride, cached_env, run_episodes
 
@@ -75,7 +75,7 @@ def terms_per_step(rec: dict) -> dict:
 def probe(policy, env_config, variant: str, episodes: int, seed: int = 0) -> dict:
     """Summary, push contacts and reward terms of ``variant`` (module docstring)."""
     override = variant_override(variant)
-    check(episodes >= 1, f"--episodes must be >= 1, got {episodes}")
+    check_episodes(episodes)
     env = cached_env("skateboard", env_config)
     initial, rec = run_episodes(env, policy.params, policy.learner_config, jax.random.PRNGKey(seed), episodes,
                                 env_config.episode_steps, push_override=override)
