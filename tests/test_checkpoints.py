@@ -3,7 +3,10 @@ the NaN stop, and ``load_policy`` (toy env; shares test_train's compiled chunk).
 
 import io
 import json
+import os
 import shutil
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -103,6 +106,25 @@ def test_corrupt_checkpoint_is_a_clear_error(runs, capsys):
     assert "cannot read checkpoint" in _main_error(capsys, ["--resume", str(run_dir), "iterations=6"])
     (run_dir / "config.json").write_text("{")
     assert "corrupt" in _main_error(capsys, ["--resume", str(run_dir)])
+
+
+def test_corrupt_policy_arrays_give_one_line_at_exit_too(runs):
+    """A failed read leaves tensorstore reads behind that used to print "Event loop is
+    closed" tracebacks at interpreter exit, after the one error line; tensorstore's spec
+    dump made that line over 1,000 characters."""
+    run_dir = _copy(runs, "corrupt_policy")
+    for f in (run_dir / "checkpoints" / "4" / "policy").rglob("*"):
+        if f.is_file() and f.parent.name == "d":
+            f.write_bytes(b"garbage")
+    code = ("import sys; from dhal_jax.eval import cli_errors, print_error\n"
+            "from dhal_jax.io.checkpoints import load_policy\n"
+            "try: load_policy(sys.argv[1])\n"
+            "except cli_errors() as e: sys.exit(print_error(e))")
+    proc = subprocess.run([sys.executable, "-W", "ignore", "-c", code, str(run_dir)], capture_output=True,
+                          text=True, timeout=300, env=dict(os.environ, JAX_PLATFORMS="cpu"))
+    err = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(err) == 1, proc.stderr
+    assert err[0].startswith("error: cannot read checkpoint") and len(err[0]) < 600, err
 
 
 def test_config_mismatch_is_a_clear_error(runs, capsys):

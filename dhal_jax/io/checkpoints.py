@@ -66,13 +66,23 @@ def check_layout(saved: list, wanted: list) -> None:
 
 @contextlib.contextmanager
 def _quiet_orbax():
-    """Silence orbax's coroutine tracebacks while a failing read is turned into one line."""
+    """Silence orbax's coroutine tracebacks while a failing read is turned into one line.
+
+    A read that fails on corrupt array files leaves tensorstore reads behind that finish
+    after orbax closed its event loop and raise "Event loop is closed" as unraisable
+    errors, some at interpreter exit; after a failed read those stay silenced too."""
     hook = sys.unraisablehook
     sys.unraisablehook = lambda *_: None
     try:
         yield
-    finally:
-        sys.unraisablehook = hook
+    except CheckpointError:
+        sys.unraisablehook = lambda u: None if _is_closed_loop_error(u.exc_value) else hook(u)
+        raise
+    sys.unraisablehook = hook
+
+
+def _is_closed_loop_error(error) -> bool:
+    return isinstance(error, RuntimeError) and str(error) == "Event loop is closed"
 
 
 class Checkpointer:
@@ -185,9 +195,12 @@ def _empty_like(x):
     return jax.device_put(jnp.zeros(x.shape, x.dtype), sharding) if sharding else jnp.zeros(x.shape, x.dtype)
 
 
-def _first_line(e: Exception) -> str:
+def _first_line(e: Exception, limit: int = 400) -> str:
+    """``Type: first line`` of ``e``, without tensorstore's spec dump and at most ``limit``
+    characters of text."""
     text = str(e).strip().splitlines()
-    return f"{type(e).__name__}: {text[0] if text else ''}"
+    line = (text[0] if text else "").split(" [tensorstore_spec=")[0]
+    return f"{type(e).__name__}: {line if len(line) <= limit else line[:limit - 3] + '...'}"
 
 
 class Policy(NamedTuple):
