@@ -3,6 +3,7 @@ the NaN stop, and ``load_policy`` (toy env; shares test_train's compiled chunk).
 
 import io
 import json
+import logging
 import os
 import shutil
 import subprocess
@@ -95,7 +96,7 @@ def test_missing_checkpoint_is_a_clear_error(runs, capsys):
         load_policy(run_dir)
 
 
-def test_corrupt_checkpoint_is_a_clear_error(runs, capsys):
+def test_corrupt_checkpoint_is_a_clear_error(runs, capsys, caplog):
     run_dir = _copy(runs, "corrupt")
     (run_dir / "checkpoints" / "4" / "meta" / "metadata").write_text("{not json")
     assert "cannot read checkpoint" in _main_error(capsys, ["--resume", str(run_dir), "iterations=6"])
@@ -104,6 +105,10 @@ def test_corrupt_checkpoint_is_a_clear_error(runs, capsys):
         if f.is_file() and f.parent.name == "d":
             f.write_bytes(b"garbage")
     assert "cannot read checkpoint" in _main_error(capsys, ["--resume", str(run_dir), "iterations=6"])
+    with caplog.at_level(logging.ERROR, logger="asyncio"):   # the failed read's leftover tasks
+        logging.getLogger("asyncio").error("Task exception was never retrieved\nfuture: <Task>")
+        logging.getLogger("asyncio").error("another asyncio error")
+    assert [r.getMessage() for r in caplog.records] == ["another asyncio error"]
     (run_dir / "config.json").write_text("{")
     assert "corrupt" in _main_error(capsys, ["--resume", str(run_dir)])
 

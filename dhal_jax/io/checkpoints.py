@@ -19,6 +19,7 @@ killed mid-save leaves the previous checkpoint intact. Usage::
 """
 
 import contextlib
+import logging
 import sys
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -68,21 +69,32 @@ def check_layout(saved: list, wanted: list) -> None:
 def _quiet_orbax():
     """Silence orbax's coroutine tracebacks while a failing read is turned into one line.
 
-    A read that fails on corrupt array files leaves tensorstore reads behind that finish
-    after orbax closed its event loop and raise "Event loop is closed" as unraisable
-    errors, some at interpreter exit; after a failed read those stay silenced too."""
+    A read that fails on corrupt array files leaves tensorstore reads behind. They finish
+    after orbax closed its event loop, raising "Event loop is closed" as unraisable errors,
+    and asyncio reports their tasks' exceptions as "never retrieved" when it collects
+    them, some at interpreter exit. After a failed read, those two stay silenced."""
     hook = sys.unraisablehook
     sys.unraisablehook = lambda *_: None
+    failed = False
     try:
         yield
     except CheckpointError:
-        sys.unraisablehook = lambda u: None if _is_closed_loop_error(u.exc_value) else hook(u)
+        failed = True
         raise
-    sys.unraisablehook = hook
+    finally:
+        sys.unraisablehook = ((lambda u: None if _is_closed_loop_error(u.exc_value) else hook(u))
+                              if failed else hook)
+        if failed:
+            logging.getLogger("asyncio").addFilter(_drop_never_retrieved)   # added once
 
 
 def _is_closed_loop_error(error) -> bool:
     return isinstance(error, RuntimeError) and str(error) == "Event loop is closed"
+
+
+def _drop_never_retrieved(record: logging.LogRecord) -> bool:
+    """Logging filter: False for asyncio's "Task/Future exception was never retrieved"."""
+    return not record.getMessage().split("\n", 1)[0].endswith("exception was never retrieved")
 
 
 class Checkpointer:
@@ -199,7 +211,7 @@ def _first_line(e: Exception, limit: int = 400) -> str:
     """``Type: first line`` of ``e``, without tensorstore's spec dump and at most ``limit``
     characters of text."""
     text = str(e).strip().splitlines()
-    line = (text[0] if text else "").split(" [tensorstore_spec=")[0]
+    line = (text[0] if text else "").split(" [tensorstore_spec")[0]
     return f"{type(e).__name__}: {line if len(line) <= limit else line[:limit - 3] + '...'}"
 
 
