@@ -75,17 +75,21 @@ def _quiet_orbax():
     them, some at interpreter exit. After a failed read, those two stay silenced."""
     hook = sys.unraisablehook
     sys.unraisablehook = lambda *_: None
-    failed = False
     try:
-        yield
+        try:
+            yield
+        finally:
+            sys.unraisablehook = hook
     except CheckpointError:
-        failed = True
+        _silence_leftover_reads()
         raise
-    finally:
-        sys.unraisablehook = ((lambda u: None if _is_closed_loop_error(u.exc_value) else hook(u))
-                              if failed else hook)
-        if failed:
-            logging.getLogger("asyncio").addFilter(_drop_never_retrieved)   # added once
+
+
+def _silence_leftover_reads() -> None:
+    """From now on, drop the two kinds of report a failed read's leftover reads make."""
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda u: None if _is_closed_loop_error(u.exc_value) else hook(u)
+    logging.getLogger("asyncio").addFilter(_drop_never_retrieved)   # a no-op once added
 
 
 def _is_closed_loop_error(error) -> bool:

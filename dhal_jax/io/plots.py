@@ -243,11 +243,11 @@ def main(argv=None) -> int:
     parser.add_argument("--out", default=None, help="PNG path (default RUN/training_curves.png)")
     args = parser.parse_args(argv)
     run = Path(args.run)
-    if not (run / "metrics.jsonl").is_file():
-        print(f"error: no metrics.jsonl in {run}", file=sys.stderr)
-        return 2
+    metrics = run / "metrics.jsonl"
     try:
-        path = plot_training_curves(Path(args.out or run / "training_curves.png"), run / "metrics.jsonl")
+        if not metrics.is_file():
+            raise OSError(f"no metrics.jsonl in {run}")
+        path = plot_training_curves(Path(args.out or run / "training_curves.png"), metrics)
     except (OSError, ValueError) as err:
         print(f"error: {str(err).splitlines()[0]}", file=sys.stderr)
         return 2
