@@ -1,5 +1,6 @@
 """Helpers for frozen, validated config dataclasses and key=value overrides."""
 
+import argparse
 import dataclasses
 import json
 from typing import Any
@@ -7,6 +8,13 @@ from typing import Any
 
 class ConfigError(ValueError):
     """An invalid configuration value; the message is one line naming the problem."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse that raises ConfigError (one line) instead of printing usage and exiting."""
+
+    def error(self, message):
+        raise ConfigError(message)
 
 
 def check(condition: bool, message: str) -> None:

@@ -42,7 +42,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from dhal_jax.config_utils import ConfigError, check, replace_checked
+from dhal_jax.config_utils import ConfigError, OneLineParser, check, replace_checked
 from dhal_jax.envs import robot
 from dhal_jax.envs.termination import CAUSES
 
@@ -233,13 +233,6 @@ def scenario_list(name: str) -> tuple:
         return SCENARIOS
     check(name in SCENARIOS, f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS + ('all',))}")
     return (name,)
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """argparse that raises ConfigError (one line) instead of printing usage and exiting."""
-
-    def error(self, message):
-        raise ConfigError(message)
 
 
 def base_parser(prog: str, description: str) -> argparse.ArgumentParser:

@@ -58,7 +58,7 @@ from flax import struct
 
 from dhal_jax import learner as learner_lib
 from dhal_jax import parallel
-from dhal_jax.config_utils import ConfigError, check, fields_dict, parse_value, replace_checked, to_dict
+from dhal_jax.config_utils import ConfigError, OneLineParser, check, fields_dict, parse_value, replace_checked, to_dict
 from dhal_jax.envs.batching import vmap_envs
 from dhal_jax.envs.types import State
 from dhal_jax.io.checkpoints import CheckpointError, Checkpointer, load_policy
@@ -647,13 +647,8 @@ def _first_difference(a, b, prefix="") -> str:
 # --------------------------------------------------------------------------- CLI
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        raise ConfigError(message)
-
-
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m dhal_jax.train", description="Train DHAL (see module docstring).")
+    p = OneLineParser(prog="python -m dhal_jax.train", description="Train DHAL (see module docstring).")
     p.add_argument("--preset", default=None, help=f"one of {', '.join(PRESETS)} (default paper)")
     p.add_argument("--out", default=None, help="new run directory (default runs/<preset>-<time>)")
     p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")

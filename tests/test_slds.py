@@ -84,7 +84,11 @@ def test_cli_rejects_bad_overrides(capsys):
     assert slds.main(["steps=0"]) == 2
     assert "steps must be >= 1" in capsys.readouterr().err
     assert slds.main(["nonsense=1"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown SLDSConfig key 'nonsense'; keys: num_train," in err and err.count("\n") == 1
     assert slds.main(["steps"]) == 2
+    assert slds.main(["--K", "3"]) == 2       # an unknown option: one line, no usage dump
+    assert capsys.readouterr().err.splitlines()[-1] == "error: unrecognized arguments: --K"
 
 
 def test_cli_prints_json(result):

@@ -25,7 +25,6 @@ floor is 0.0098 (noise^2), a least-squares affine fit of the window 0.035. The p
 (K = 3 recovers the true modes and predicts better than K = 1) is reproduced.
 """
 
-import argparse
 import dataclasses
 import itertools
 import json
@@ -37,7 +36,7 @@ import numpy as np
 import optax
 
 from dhal_jax import learner
-from dhal_jax.config_utils import ConfigError, check, parse_value, replace_checked
+from dhal_jax.config_utils import ConfigError, OneLineParser, check, parse_value, replace_checked
 from dhal_jax.envs.types import ObsSpec
 
 #: Per true mode: rotation angle (rad), contraction of A_m = contraction x R(angle), offset b_m.
@@ -190,15 +189,18 @@ def run(cfg: SLDSConfig, mode_counts=(1, 3)) -> dict:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    keys = ", ".join(f"{f.name}={getattr(SLDSConfig(), f.name)}" for f in dataclasses.fields(SLDSConfig))
+    parser = OneLineParser(prog="python -m dhal_jax.experiments.slds",
+                           description=" ".join(__doc__.split("\n\n")[0].split()),
+                           epilog=f"keys (defaults): {keys}")
     parser.add_argument("overrides", nargs="*", help="SLDSConfig key=value overrides")
-    args = parser.parse_args(argv)
     try:
+        args = parser.parse_args(argv)
         cfg = SLDSConfig()
         for item in args.overrides:
             name, sep, text = item.partition("=")
             check(bool(sep), f"override {item!r} is not key=value")
-            check(hasattr(cfg, name), f"unknown SLDSConfig key {name!r}")
+            check(hasattr(cfg, name), f"unknown SLDSConfig key {name!r}; keys: {', '.join(f.name for f in dataclasses.fields(cfg))}")
             cfg = replace_checked(cfg, **{name: parse_value(text, getattr(cfg, name))})
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
