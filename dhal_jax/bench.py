@@ -44,7 +44,7 @@ import jax
 import jax.numpy as jnp
 from dhal_jax.envs.mjx_quiet import mjx
 
-from dhal_jax.config_utils import ConfigError, fields_dict
+from dhal_jax.config_utils import ConfigError, OneLineParser, check, fields_dict
 from dhal_jax.envs import make, robot
 from dhal_jax.envs.batching import vmap_envs
 
@@ -317,7 +317,7 @@ def add_cost_parser(sub) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m dhal_jax.bench", description=__doc__.split("\n")[0])
+    parser = OneLineParser(prog="python -m dhal_jax.bench", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="benchmark", required=True)
     add_env_parser(sub)
     add_train_parser(sub)
@@ -328,13 +328,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if getattr(args, "iterations", 1) < 1 or getattr(args, "repeats", 1) < 1:
-        parser.error("--iterations and --repeats must be >= 1")
-    if any(v < 1 for v in getattr(args, "envs", [1])) or getattr(args, "steps", 1) < 1:
-        parser.error("--envs and --steps must be >= 1")
     try:
+        args = build_parser().parse_args(argv)
+        check(getattr(args, "iterations", 1) >= 1 and getattr(args, "repeats", 1) >= 1,
+              "--iterations and --repeats must be >= 1")
+        check(all(v >= 1 for v in getattr(args, "envs", [1])) and getattr(args, "steps", 1) >= 1,
+              "--envs and --steps must be >= 1")
         result = args.run(args)
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)

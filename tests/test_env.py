@@ -263,8 +263,10 @@ def test_bad_input_gives_clear_errors(env, pair):
 
 def test_bench_cli_rejects_bad_arguments(capsys):
     from dhal_jax import bench
-    with pytest.raises(SystemExit):
-        bench.main(["env", "--envs", "0"])
+    assert bench.main(["env", "--envs", "0"]) == 2
+    assert capsys.readouterr().err == "error: --envs and --steps must be >= 1\n"
+    assert bench.main(["nope"]) == 2       # an unknown benchmark: one line, no usage block
+    assert capsys.readouterr().err.startswith("error: argument benchmark: invalid choice: 'nope'")
     assert bench.main(["env", "--scene", "moon", "--envs", "1", "--steps", "1"]) == 2
     assert "unknown scene 'moon'" in capsys.readouterr().err
     assert bench.main(["env", "--envs", "1", "--steps", "1", "solver_iterations=0"]) == 2
