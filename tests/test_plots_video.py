@@ -74,6 +74,8 @@ def test_training_curves(tmp_path, capsys):
     capsys.readouterr()
     assert plots.main([str(tmp_path / "missing")]) == 2
     assert capsys.readouterr().err == f"error: no metrics.jsonl in {tmp_path / 'missing'}\n"
+    assert plots.main([]) == 2                     # no run directory: one line, no usage block
+    assert capsys.readouterr().err == "error: the following arguments are required: run\n"
     bad = tmp_path / "bad.jsonl"
     bad.write_text('{"lr": 1}\n')
     with pytest.raises(ValueError, match="no reward-group"):

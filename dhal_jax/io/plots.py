@@ -235,16 +235,17 @@ def plot_training_curves(path, metrics_path, x_key: str | None = None) -> Path:
 
 def main(argv=None) -> int:
     """``python -m dhal_jax.io.plots RUN_DIR [--out PNG]``: a run's reward-group curves."""
-    import argparse
     import sys
 
-    parser = argparse.ArgumentParser(prog="python -m dhal_jax.io.plots", description=main.__doc__)
+    from dhal_jax.config_utils import OneLineParser
+
+    parser = OneLineParser(prog="python -m dhal_jax.io.plots", description=main.__doc__)
     parser.add_argument("run", help="run directory (holding metrics.jsonl)")
     parser.add_argument("--out", default=None, help="PNG path (default RUN/training_curves.png)")
-    args = parser.parse_args(argv)
-    run = Path(args.run)
-    metrics = run / "metrics.jsonl"
     try:
+        args = parser.parse_args(argv)      # a bad argument: ConfigError, one line
+        run = Path(args.run)
+        metrics = run / "metrics.jsonl"
         if not metrics.is_file():
             raise OSError(f"no metrics.jsonl in {run}")
         path = plot_training_curves(Path(args.out or run / "training_curves.png"), metrics)
