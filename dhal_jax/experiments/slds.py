@@ -36,7 +36,7 @@ import numpy as np
 import optax
 
 from dhal_jax import learner
-from dhal_jax.config_utils import ConfigError, OneLineParser, check, parse_value, replace_checked
+from dhal_jax.config_utils import ConfigError, OneLineParser, check, fields_dict, parse_value, replace_checked
 from dhal_jax.envs.types import ObsSpec
 
 #: Per true mode: rotation angle (rad), contraction of A_m = contraction x R(angle), offset b_m.
@@ -189,10 +189,10 @@ def run(cfg: SLDSConfig, mode_counts=(1, 3)) -> dict:
 
 
 def main(argv=None) -> int:
-    keys = ", ".join(f"{f.name}={getattr(SLDSConfig(), f.name)}" for f in dataclasses.fields(SLDSConfig))
+    defaults = fields_dict(SLDSConfig())
     parser = OneLineParser(prog="python -m dhal_jax.experiments.slds",
                            description=" ".join(__doc__.split("\n\n")[0].split()),
-                           epilog=f"keys (defaults): {keys}")
+                           epilog="keys (defaults): " + ", ".join(f"{k}={v}" for k, v in defaults.items()))
     parser.add_argument("overrides", nargs="*", help="SLDSConfig key=value overrides")
     try:
         args = parser.parse_args(argv)
@@ -200,7 +200,7 @@ def main(argv=None) -> int:
         for item in args.overrides:
             name, sep, text = item.partition("=")
             check(bool(sep), f"override {item!r} is not key=value")
-            check(hasattr(cfg, name), f"unknown SLDSConfig key {name!r}; keys: {', '.join(f.name for f in dataclasses.fields(cfg))}")
+            check(name in defaults, f"unknown SLDSConfig key {name!r}; keys: {', '.join(defaults)}")
             cfg = replace_checked(cfg, **{name: parse_value(text, getattr(cfg, name))})
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
