@@ -7,6 +7,7 @@ Usage::
     python -m dhal_jax.train --preset toy learner.num_modes=1 --out runs/toy-test
     python -m dhal_jax.train --resume runs/paper-20261213-201500 iterations=6000
     python -m dhal_jax.train --preset paper --devices 8          # data-parallel (parallel.py)
+    python -m dhal_jax.train --preset paper num_envs=8192 --print-config   # resolved config only
 
 ``key=value`` overrides address ``TrainConfig`` fields; dotted keys reach the nested env and
 learner configs (``env.scene=slope``, ``learner.num_modes=3``). ``--out DIR`` (default
@@ -653,13 +654,19 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="new run directory (default runs/<preset>-<time>)")
     p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
     p.add_argument("--devices", type=int, default=None, help="data-parallel devices (default all local)")
+    p.add_argument("--print-config", action="store_true",
+                   help="print the resolved config (config.json's JSON) and exit; writes nothing")
     p.add_argument("overrides", nargs="*", metavar="key=value")
     return p
 
 
 def resolve_cli(argv) -> tuple:
     """``(cfg, run_dir, resume)`` from the command line; raises ConfigError/CheckpointError."""
-    args = _parser().parse_args(argv)
+    return resolve_args(_parser().parse_args(argv))
+
+
+def resolve_args(args: argparse.Namespace) -> tuple:
+    """``resolve_cli`` for arguments already parsed."""
     overrides = parse_overrides(args.overrides)
     requested = args.devices
     if "devices" in overrides:      # `devices=N` is `--devices N`: checked against the machine
@@ -695,9 +702,13 @@ def _fail(message, code: int) -> int:
 def main(argv=None) -> int:
     try:
         parallel.maybe_initialize_distributed()
-        cfg, run_dir, resume = resolve_cli(sys.argv[1:] if argv is None else argv)
+        args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
+        cfg, run_dir, resume = resolve_args(args)
     except (ConfigError, CheckpointError) as e:
         return _fail(e, 2)
+    if args.print_config:
+        print(json.dumps(to_dict(cfg), indent=2))
+        return 0
     print(f"run dir {run_dir} | preset {cfg.preset} | env {cfg.env_name} | "
           f"{cfg.num_envs} envs x {cfg.num_steps} steps | {cfg.iterations} iterations | "
           f"{cfg.devices} device(s)", flush=True)

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from dhal_jax import bench, train
+from dhal_jax.config_utils import to_dict
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -64,6 +65,19 @@ def test_cli_run_writes_a_run_dir(tmp_path, capsys):
     assert json.loads((out / "config.json").read_text())["iterations"] == 2
     assert (out / "checkpoints" / "2").is_dir()
     assert "it 2/2" in capsys.readouterr().out
+
+
+def test_print_config_shows_the_resolved_config_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "dry"
+    argv = ["--preset", "paper", "--out", str(out), "--print-config",
+            "num_envs=8192", "num_steps=12", "env.sim_dt=0.01", "env.rewards.lin_vel=2.5"]
+    assert train.main(argv) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed == to_dict(train.build_config("paper", train.parse_overrides(argv[5:])))
+    assert (printed["num_envs"], printed["num_steps"], printed["preset"]) == (8192, 12, "paper")
+    assert printed["env"]["sim_dt"] == 0.01 and printed["env"]["rewards"]["lin_vel"] == 2.5
+    assert not out.exists()
+    assert train.main(["--preset", "paper", "--print-config", "bogus=1"]) == 2   # still checked
 
 
 def test_bench_train_reports_rates(capsys, monkeypatch):
