@@ -222,6 +222,11 @@ def config_from_dict(data: dict) -> TrainConfig:
     return _from_dict(base, data, "train")
 
 
+def config_json(cfg: TrainConfig) -> str:
+    """The text of a run's ``config.json`` (also what ``--print-config`` prints)."""
+    return json.dumps(to_dict(cfg), indent=2) + "\n"
+
+
 def core_dict(cfg: TrainConfig) -> dict:
     """The part of a config that a checkpoint must match (everything but ``RESUMABLE``)."""
     d = to_dict(cfg)
@@ -535,7 +540,7 @@ def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=None, stop=None)
             check_matches(cfg, meta["config"])
             if fresh:
                 ts = trainer.with_fresh_envs(ts)
-        (run_dir / "config.json").write_text(json.dumps(to_dict(cfg), indent=2) + "\n")
+        (run_dir / "config.json").write_text(config_json(cfg))
         logger = MetricsLogger(run_dir, start_iteration=int(ts.iteration),
                                tensorboard=cfg.tensorboard, stream=stream)
         try:
@@ -707,7 +712,7 @@ def main(argv=None) -> int:
     except (ConfigError, CheckpointError) as e:
         return _fail(e, 2)
     if args.print_config:
-        print(json.dumps(to_dict(cfg), indent=2))
+        print(config_json(cfg), end="")
         return 0
     print(f"run dir {run_dir} | preset {cfg.preset} | env {cfg.env_name} | "
           f"{cfg.num_envs} envs x {cfg.num_steps} steps | {cfg.iterations} iterations | "
