@@ -59,12 +59,15 @@ def parse_value(text: str, current: Any) -> Any:
 
 
 def replace_checked(cfg: Any, **overrides: Any) -> Any:
-    """``dataclasses.replace`` that names an unknown field instead of a TypeError."""
+    """``dataclasses.replace`` that names an unknown field instead of a TypeError; a dict
+    value for a dataclass field replaces that group's fields (``rewards={"lin_vel": 2.0}``)."""
     names = {f.name for f in dataclasses.fields(cfg)}
     for key in overrides:
         if key not in names:
             raise ConfigError(f"unknown {type(cfg).__name__} key {key!r}")
-    return dataclasses.replace(cfg, **overrides)
+    nested = {k: replace_checked(getattr(cfg, k), **v) for k, v in overrides.items()
+              if isinstance(v, dict) and dataclasses.is_dataclass(getattr(cfg, k))}
+    return dataclasses.replace(cfg, **{**overrides, **nested})
 
 
 def fields_dict(cfg: Any) -> dict:

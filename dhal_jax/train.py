@@ -115,6 +115,16 @@ PRESETS = {
     # Paper Sec. IV / appendix: 4096 envs x 24 steps, the paper's learner settings.
     "paper": dict(env_name="skateboard", num_envs=4096, num_steps=24, iterations=5000,
                   chunk=10, checkpoint_every=50, env={}, learner={}),
+    # The recipe (docs/training.md): the paper's method with the named departures that make
+    # one from-scratch run ride - the four push-stance terms (Sec. III-C asks for the stance,
+    # the paper's table has no term for it), the automaton's mode-balance term, a wide batch
+    # of the same 98,304 steps per iteration, bfloat16 networks, 4 line-search iterations.
+    "recipe": dict(env_name="skateboard", num_envs=8192, num_steps=12, iterations=3000,
+                   chunk=10, checkpoint_every=50,
+                   env={"solver_ls_iterations": 4,
+                        "rewards": {"push_feet_ground": 1.0, "push_stance": 1.0,
+                                    "push_feet_distance": 1.8, "push_joint_pos": 1.2}},
+                   learner={"mode_balance_coef": 0.1, "compute_dtype": "bfloat16"}),
     # Runs the real MJX world end to end on a 2-core CPU in a few minutes.
     "smoke": dict(env_name="skateboard", num_envs=8, num_steps=24, iterations=6, chunk=2,
                   checkpoint_every=4, env={}, learner={"num_minibatches": 2, "num_epochs": 2}),
