@@ -73,7 +73,7 @@ def export_arrays(params, learner_config, env_config=None) -> dict:
 
 def export_policy(path, params, learner_config, env_config=None) -> Path:
     """Write the controller of ``params`` to ``path`` (.npz, written atomically)."""
-    from dhal_jax.io.mcap_log import atomic_path
+    from dhal_jax.io.files import atomic_path
 
     arrays = export_arrays(params, learner_config, env_config)
     path = Path(path)

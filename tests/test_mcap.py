@@ -10,7 +10,7 @@ from mcap.reader import make_reader
 from dhal_jax.envs import robot
 from dhal_jax import MJCF_DIR
 from dhal_jax.io.mcap_log import DYNAMICS_NAMES, channel_schemas, scene_boxes, write_rollout_mcap
-from dhal_jax.io.plots import mode_color
+from dhal_jax.io.style import mode_color
 from rollout_fakes import synthetic_rollout
 
 TOPICS = {"/tf", "/joint_states", "/command", "/phase", "/automaton/mode", "/automaton/dynamics",

@@ -10,6 +10,7 @@ import pytest
 
 from dhal_jax import MJCF_DIR
 from dhal_jax.io import plots, video
+from dhal_jax.io.style import mode_color
 from rollout_fakes import synthetic_rollout
 
 
@@ -85,11 +86,11 @@ def test_training_curves(tmp_path, capsys):
 def test_led_bar_colours():
     frame = np.zeros((48, 64, 3), np.uint8)
     out = video.draw_led_bar(frame, 2, np.array([0.5, 0.25, 0.25]))
-    assert tuple(out[0, 0]) == tuple((np.array(plots.mode_color(2)) * 255).astype(np.uint8))
+    assert tuple(out[0, 0]) == tuple((np.array(mode_color(2)) * 255).astype(np.uint8))
     band = out[video.LED_HEIGHT]
-    assert tuple(band[10]) == tuple((np.array(plots.mode_color(0)) * 255).astype(np.uint8))
-    assert tuple(band[40]) == tuple((np.array(plots.mode_color(1)) * 255).astype(np.uint8))
-    assert tuple(band[60]) == tuple((np.array(plots.mode_color(2)) * 255).astype(np.uint8))
+    assert tuple(band[10]) == tuple((np.array(mode_color(0)) * 255).astype(np.uint8))
+    assert tuple(band[40]) == tuple((np.array(mode_color(1)) * 255).astype(np.uint8))
+    assert tuple(band[60]) == tuple((np.array(mode_color(2)) * 255).astype(np.uint8))
     assert not frame.any()
 
 
@@ -105,7 +106,7 @@ def test_video_of_scene_has_expected_frames(tmp_path):
     frames = iio.imread(path)
     assert frames.shape == (5, 128, 160, 3)
     led = frames[:, 4, 80].astype(int)               # LED bar of frames at steps 0, 2, 4, 6, 8
-    want = [(np.array(plots.mode_color(m)) * 255).astype(int) for m in mode[::2]]
+    want = [(np.array(mode_color(m)) * 255).astype(int) for m in mode[::2]]
     assert np.abs(led - np.array(want)).max() < 40
     assert frames[:, 40:].std() > 5                   # the scene itself was drawn
     assert [p.name for p in tmp_path.iterdir()] == ["rollout.mp4"]

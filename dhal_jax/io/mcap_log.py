@@ -12,10 +12,8 @@ as produced by ``dhal_jax.rollout.to_numpy``. Files are written to a temporary n
 renamed, so a crash never leaves a half-written log under the final name.
 """
 
-import contextlib
 import json
 import os
-import uuid
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +21,8 @@ from mcap.writer import Writer
 
 from dhal_jax.envs import robot
 from dhal_jax.envs.rewards import GROUPS as REWARD_GROUPS
+from dhal_jax.io.files import atomic_path
+from dhal_jax.io.style import mode_color
 
 #: Names of the 33 clean-frame entries (the actor frame without command and last action)
 #: followed by the 3 free-foot contacts: the automaton's dynamics target (paper Eq. 3).
@@ -153,7 +153,6 @@ def scene_boxes(model) -> dict:
 
 
 def _scene_message(boxes: dict, stamp: dict, mode: int) -> dict:
-    from dhal_jax.io.plots import mode_color
 
     colors = {"trunk": mode_color(mode), "deck": _DECK_COLOR}
     entities = []
@@ -231,23 +230,6 @@ def step_messages(steps: dict, t: int, stamp_ns: int) -> dict:
         "/reward": {**dict(zip(REWARD_GROUPS, _floats(reward))), "total": float(np.sum(reward))},
         "/episode": {"step": t, "done": bool(steps["done"][t] > 0.5)},
     }
-
-
-@contextlib.contextmanager
-def atomic_path(path):
-    """Yield a temporary path beside ``path`` (same suffix); rename it to ``path`` on success.
-
-    On an exception the temporary file is removed and ``path`` is left untouched.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp{path.suffix}")
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def write_rollout_mcap(path, steps: dict, boxes: dict | None = None, start_ns: int = 0) -> Path:

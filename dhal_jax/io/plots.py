@@ -17,19 +17,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dhal_jax.envs import robot  # noqa: E402
-from dhal_jax.io.mcap_log import DYNAMICS_NAMES, REWARD_GROUPS, atomic_path  # noqa: E402
+from dhal_jax.io.files import atomic_path  # noqa: E402
+from dhal_jax.io.mcap_log import DYNAMICS_NAMES, REWARD_GROUPS  # noqa: E402
+from dhal_jax.io.style import mode_color  # noqa: E402
 
-_PAPER_COLORS = ((0.10, 0.70, 0.25), (0.15, 0.35, 0.90), (0.90, 0.15, 0.15))
 #: Index of ``dq_<joint>`` (q - q_default) inside the dynamics vector.
 DQ_SLICE = slice(DYNAMICS_NAMES.index(f"dq_{robot.JOINT_NAMES[0]}"),
                  DYNAMICS_NAMES.index(f"dq_{robot.JOINT_NAMES[-1]}") + 1)
-
-
-def mode_color(mode: int) -> tuple:
-    """RGB in [0, 1] of a mode (paper's LED colours for the first three, tab10 after)."""
-    if mode < len(_PAPER_COLORS):
-        return _PAPER_COLORS[mode]
-    return tuple(plt.get_cmap("tab10")(mode % 10)[:3])
 
 
 def _save(fig, path) -> Path:

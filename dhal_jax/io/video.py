@@ -22,8 +22,8 @@ import imageio.v2 as imageio
 import mujoco
 import numpy as np
 
-from dhal_jax.io.mcap_log import atomic_path
-from dhal_jax.io.plots import mode_color
+from dhal_jax.io.files import atomic_path
+from dhal_jax.io.style import mode_color
 
 HEADLESS_BACKENDS = ("egl", "osmesa")
 SUPPORTED_BACKENDS = HEADLESS_BACKENDS + ("glfw",)
