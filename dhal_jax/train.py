@@ -119,7 +119,7 @@ PRESETS = {
     # one from-scratch run ride - the four push-stance terms (Sec. III-C asks for the stance,
     # the paper's table has no term for it), the automaton's mode-balance term, a wide batch
     # of the same 98,304 steps per iteration, bfloat16 networks, 4 line-search iterations.
-    "recipe": dict(env_name="skateboard", num_envs=8192, num_steps=12, iterations=3000,
+    "recipe": dict(env_name="skateboard", num_envs=8192, num_steps=12, iterations=2500,
                    chunk=10, checkpoint_every=50,
                    env={"solver_ls_iterations": 4,
                         "rewards": {"push_feet_ground": 1.0, "push_stance": 1.0,

@@ -1,0 +1,186 @@
+"""The recipe, end to end: train (or resume), evaluate in the six scenarios, write results.
+
+    python experiments/recipe.py --seed 0                      # runs/recipe_s0, the recipe preset
+    python experiments/recipe.py --seed 1 --train-seconds 480  # stop training after 8 min ...
+    python experiments/recipe.py --seed 1 --train-seconds 480  # ... and run it again to go on
+    python experiments/recipe.py --preset smoke --episodes 1 --seconds 2 --scenarios ceramic \\
+        iterations=2                                           # the whole pipeline on a laptop
+
+Each call picks up where the last one stopped, so a run survives being cut into short,
+preemptible pieces: the trainer resumes from its latest checkpoint (``--resume``), each
+finished scenario's evaluation (``eval/<scenario>.json``) is kept, and a piece cut by
+``--train-seconds`` stops with a checkpoint (the trainer's graceful SIGINT). When training is
+done it evaluates each scenario (``python -m dhal_jax.eval --episodes 100 --seed 0``, the
+paper's success definition, Sec. V), draws the reward-group curves
+(``training_curves.png``) and writes ``results.json``: per-scenario success beside the
+paper's real-robot row (Table III), the recipe's targets and whether each is met, trainer
+wall clock summed over every piece (compiles included), env steps, card and date.
+``key=value`` overrides go to the trainer when the run starts (they are then part of its
+``config.json``; a resume takes the saved config).
+"""
+
+import datetime
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from dhal_jax.config_utils import ConfigError, OneLineParser, check
+
+SCENARIOS = ("ceramic", "carpet", "disturbance", "slope", "step", "uneven")
+#: Paper Table III, DHAL on the real robot (success %).
+PAPER_REAL = {"ceramic": 100, "carpet": 100, "disturbance": 100, "slope": 80, "step": 100, "uneven": 60}
+#: What the recipe must reach (success %): above the paper's real-robot row.
+TARGETS = {"ceramic": 95, "carpet": 95, "disturbance": 95, "slope": 85, "step": 90, "uneven": 65}
+#: Mode alignment target: one mode holds >= 80 % of glide steps and <= 20 % of push steps.
+GLIDE_MODE_MIN, PUSH_IN_GLIDE_MODE_MAX = 0.80, 0.20
+
+
+def parse_args(argv):
+    p = OneLineParser(prog="python experiments/recipe.py", description=__doc__.split("\n\n")[0])
+    p.add_argument("--preset", default="recipe", help="trainer preset of a new run (default recipe)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None, help="run directory (default runs/<preset>_s<seed>)")
+    p.add_argument("--train-seconds", type=float, default=None,
+                   help="stop this piece's training after this many seconds, with a checkpoint")
+    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per scenario")
+    p.add_argument("--seconds", type=float, default=None, help="evaluation episode length (default: training's)")
+    p.add_argument("--scenarios", default="all", help=f"comma-separated, from {', '.join(SCENARIOS)}, or all")
+    p.add_argument("--jobs", type=int, default=1, help="evaluation processes at once (a GPU runs several)")
+    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="trainer overrides of a new run")
+    args = p.parse_args(argv)
+    args.scenarios = SCENARIOS if args.scenarios == "all" else tuple(args.scenarios.split(","))
+    for s in args.scenarios:
+        check(s in SCENARIOS, f"unknown scenario {s!r}; choose from {', '.join(SCENARIOS)} or all")
+    check(args.jobs >= 1, f"--jobs must be >= 1, got {args.jobs}")
+    check(args.episodes >= 1, f"--episodes must be >= 1, got {args.episodes}")
+    check(args.train_seconds is None or args.train_seconds > 0,
+          f"--train-seconds must be > 0, got {args.train_seconds}")
+    args.out = Path(args.out or f"runs/{args.preset}_s{args.seed}")
+    return args
+
+
+def read_json(path: Path):
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def trained_iterations(run: Path) -> int:
+    """Iterations of the run's latest checkpoint (0 when it has none)."""
+    steps = [int(p.name) for p in (run / "checkpoints").glob("*") if p.name.isdigit()]
+    return max(steps, default=0)
+
+
+def train_piece(args) -> int:
+    """Start or resume the trainer; returns its exit status (0 done, 130 stopped by the bound)."""
+    cmd = [sys.executable, "-m", "dhal_jax.train"]
+    if (args.out / "config.json").is_file():
+        cmd += ["--resume", str(args.out)]
+    else:
+        cmd += ["--preset", args.preset, "--out", str(args.out), f"seed={args.seed}", *args.overrides]
+    first = trained_iterations(args.out) if args.out.exists() else 0
+    t0, started = time.monotonic(), datetime.datetime.now(datetime.timezone.utc)
+    proc = subprocess.Popen(cmd)
+    try:
+        proc.wait(timeout=args.train_seconds)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGINT)          # the trainer checkpoints and stops after its chunk
+        proc.wait()
+    if args.out.is_dir():                        # one line per piece: the run's wall clock adds up
+        with open(args.out / "recipe_pieces.jsonl", "a") as f:
+            f.write(json.dumps({"started": started.isoformat(timespec="seconds"),
+                                "seconds": round(time.monotonic() - t0, 1), "from_iteration": first,
+                                "to_iteration": trained_iterations(args.out),
+                                "exit": proc.returncode}) + "\n")
+    return proc.returncode
+
+
+def evaluate(args) -> dict:
+    """Each scenario's eval JSON (kept across pieces), ``--jobs`` processes at once."""
+    out_dir = args.out / "eval"
+    out_dir.mkdir(exist_ok=True)
+    todo = [s for s in args.scenarios if not (out_dir / f"{s}.json").is_file()]
+    env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
+    running = []
+    while todo or running:
+        while todo and len(running) < args.jobs:
+            s = todo.pop(0)
+            cmd = [sys.executable, "-m", "dhal_jax.eval", "--checkpoint", str(args.out), "--scenario", s,
+                   "--episodes", str(args.episodes), "--seed", "0", "--out", str(out_dir / f"{s}.json")]
+            if args.seconds:
+                cmd += ["--seconds", str(args.seconds)]
+            running.append((s, subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL)))
+        s, proc = running.pop(0)
+        if proc.wait() != 0:
+            raise ConfigError(f"evaluation of {s} failed (exit {proc.returncode})")
+    return {s: read_json(out_dir / f"{s}.json")[s] for s in args.scenarios}
+
+
+def card() -> str:
+    code = "import jax; d = jax.devices()[0]; print(d.platform, getattr(d, 'device_kind', ''))"
+    env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env).stdout.strip()
+
+
+def summary(args, evals: dict) -> dict:
+    cfg = read_json(args.out / "config.json")
+    pieces = [json.loads(line) for line in (args.out / "recipe_pieces.jsonl").read_text().splitlines()]
+    iterations = trained_iterations(args.out)
+    table = {}
+    for s, r in evals.items():
+        success = 100.0 * r["success_rate"]
+        table[s] = {"success": success, "target": TARGETS[s], "met": success >= TARGETS[s],
+                    "paper_real_robot": PAPER_REAL[s], "mean_distance": r["mean_distance"],
+                    "falls": r["falls"], "fall_causes": r["fall_causes"]}
+    ceramic = evals.get("ceramic")
+    modes = None
+    if ceramic and ceramic.get("mode_alignment_glide") is not None:
+        glide, push_in = ceramic["mode_alignment_glide"], 1.0 - ceramic["mode_alignment_push"]
+        modes = {"glide_steps_in_glide_mode": glide, "push_steps_in_glide_mode": push_in,
+                 "met": glide >= GLIDE_MODE_MIN and push_in <= PUSH_IN_GLIDE_MODE_MAX}
+    return {"preset": cfg["preset"], "seed": cfg["seed"], "run": str(args.out),
+            "iterations": iterations, "env_steps": iterations * cfg["num_envs"] * cfg["num_steps"],
+            "trainer_wall_clock_s": round(sum(p["seconds"] for p in pieces), 1), "pieces": len(pieces),
+            "card": card(), "date": datetime.date.today().isoformat(),
+            "command": "python experiments/recipe.py " + " ".join(sys.argv[1:]),
+            "eval": {"episodes": args.episodes, "seed": 0, "seconds": args.seconds},
+            "scenarios": table, "modes": modes,
+            "all_met": all(t["met"] for t in table.values()) and bool(modes and modes["met"])}
+
+
+def main(argv=None) -> int:
+    try:
+        args = parse_args(argv)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    status = train_piece(args)
+    cfg = read_json(args.out / "config.json")
+    if cfg is None:
+        return status or 1
+    done = trained_iterations(args.out)
+    if status == 130 or done < cfg["iterations"]:
+        print(f"training at iteration {done}/{cfg['iterations']}: run the same command again to go on")
+        return 0 if status in (0, 130) else status
+    if status != 0:
+        return status
+    try:
+        evals = evaluate(args)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    subprocess.run([sys.executable, "-m", "dhal_jax.io.plots", str(args.out)], check=True,
+                   stdout=subprocess.DEVNULL)
+    results = summary(args, evals)
+    (args.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    for s, t in results["scenarios"].items():
+        print(f"{s:12s} {t['success']:5.1f} %  (target {t['target']} %, paper {t['paper_real_robot']} %)"
+              f"{'' if t['met'] else '  below target'}")
+    print(f"results: {args.out / 'results.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
