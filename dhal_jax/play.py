@@ -22,7 +22,7 @@ from dhal_jax.eval import (DEFAULT_COMMAND, SCENARIOS, base_parser, cli_errors,
                            load_skateboard_policy, parse_command, print_error, scenario_config,
                            summarize)
 from dhal_jax.io import plots
-from dhal_jax.io.mcap_log import scene_boxes, write_rollout_mcap
+from dhal_jax.io.mcap_log import write_rollout_mcap
 from dhal_jax.io.video import RenderError, select_gl_backend, write_rollout_video
 from dhal_jax.rollout import cached_env, episode, run_rollout
 
@@ -44,7 +44,7 @@ def play(params, learner_config, base_env_config, out_dir, seconds: float = 10.0
     out.mkdir(parents=True, exist_ok=True)
     k = learner_config.num_modes
     files = {
-        "mcap": write_rollout_mcap(out / "rollout.mcap", ep, scene_boxes(env.mj_model)),
+        "mcap": write_rollout_mcap(out / "rollout.mcap", ep, env.mj_model),
         "fig9": plots.plot_modes(out / "fig9_modes.png", ep["time"], ep["q"], ep["mode"], k),
         "fig6": plots.plot_prediction(out / "fig6_prediction.png", ep["time"],
                                       ep["predicted_dynamics"], ep["actual_dynamics"], ep["mode"]),

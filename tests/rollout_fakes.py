@@ -5,16 +5,29 @@ import numpy as np
 from dhal_jax.io.mcap_log import DYNAMICS_NAMES, ROLLOUT_FIELDS
 
 
-def synthetic_rollout(length: int = 40, num_modes: int = 3, seed: int = 0, dt: float = 0.02) -> dict:
-    """A random rollout of ``length`` steps; the mode cycles so every mode appears."""
+def flat_model():
+    """The flat scene's ``mujoco.MjModel`` (robot, board, ground plane)."""
+    import mujoco
+
+    from dhal_jax import MJCF_DIR
+
+    return mujoco.MjModel.from_xml_path(str(MJCF_DIR / "scene_flat.xml"))
+
+
+def synthetic_rollout(length: int = 40, num_modes: int = 3, seed: int = 0, dt: float = 0.02,
+                      model=None) -> dict:
+    """A random rollout of ``length`` steps; the mode cycles so every mode appears. ``qpos``
+    (of ``model``, default ``flat_model()``) is the model's reference pose, jittered, with the
+    trunk sliding forward."""
+    model = flat_model() if model is None else model
     rng = np.random.default_rng(seed)
     out = {}
     for name, trailing in ROLLOUT_FIELDS.items():
-        shape = (length,) + tuple(num_modes if d == "K" else d for d in trailing)
+        shape = (length,) + tuple({"K": num_modes, "nq": model.nq}.get(d, d) for d in trailing)
         out[name] = rng.normal(size=shape).astype(np.float32)
     out["time"] = (np.arange(length) * dt).astype(np.float64)
-    for key in ("base_quat", "deck_quat"):
-        out[key] /= np.linalg.norm(out[key], axis=-1, keepdims=True)
+    out["qpos"] = np.tile(model.qpos0, (length, 1)) + 0.02 * out["qpos"]
+    out["qpos"][:, 0] += np.linspace(0.0, 1.0, length)
     logits = rng.normal(size=(length, num_modes))
     out["mode_probs"] = (np.exp(logits) / np.exp(logits).sum(-1, keepdims=True)).astype(np.float32)
     out["mode"] = (np.arange(length) // 7 % num_modes).astype(np.int32)

@@ -162,7 +162,7 @@ def test_play_writes_every_output(played):
     from mcap.reader import make_reader
     with open(out / "rollout.mcap", "rb") as f:
         stats = make_reader(f).get_summary().statistics
-    assert set(stats.channel_message_counts.values()) == {steps}
+    assert set(stats.channel_message_counts.values()) == {1, steps}   # static scene once
     assert summary["episodes"] == 1 and set(summary["files"]) == {"mcap", "fig9", "fig6", "fig10", "video"}
 
 

@@ -1,26 +1,31 @@
-"""Per-control-step rollout logs as MCAP files that Foxglove opens directly.
+"""Per-control-step rollout logs as MCAP files for Foxglove, written with ``foxglove-sdk``.
 
-Every channel is JSON (schema encoding ``jsonschema``, message encoding ``json``) with a
-JSON schema per channel. Poses use Foxglove's own ``foxglove.FrameTransforms`` (exact schema
-name), so the 3D panel shows the ``world -> trunk`` and ``world -> deck`` frames. The other
-channels (joint states, command, phase indicators, automaton mode, predicted vs actual next
-observation, contacts, reward groups, episode) are plain named JSON fields for the plot and
-raw-message panels. ``docs/tools.md`` lists the channels.
+Foxglove's own schemas (protobuf, through the SDK's typed channels) carry the 3D scene and the
+joints: ``/tf`` (``foxglove.FrameTransforms``: every body of the MuJoCo model relative to its
+parent, from the recorded ``qpos``), ``/scene/terrain``, ``/scene/bodies`` and
+``/scene/collision`` (``foxglove.SceneUpdate``: every geom, ``dhal_jax.io.foxglove_scene``;
+the trunk in the automaton's mode colour) and ``/joint_states`` (``foxglove.JointStates``).
+The DHAL signals are JSON channels for the plot panels: command, phase and indicators
+(paper Table II), mode and mode probabilities, predicted vs actual next frame (Eqs. 3, 6-7),
+contacts, reward groups, episode. ``dhal_jax/assets/foxglove_layout.json`` lays them out.
 
 The writer takes a mapping of numpy arrays with leading time axis ``T`` (``ROLLOUT_FIELDS``),
-as produced by ``dhal_jax.rollout.to_numpy``. Files are written to a temporary name and
+as produced by ``dhal_jax.rollout.episode``. Files are written to a temporary name and
 renamed, so a crash never leaves a half-written log under the final name.
 """
 
-import json
 import os
 from pathlib import Path
 
+import foxglove
+import mujoco
 import numpy as np
-from mcap.writer import Writer
+from foxglove import channels as fc
+from foxglove import messages as fm
 
 from dhal_jax.envs import robot
 from dhal_jax.envs.rewards import GROUPS as REWARD_GROUPS
+from dhal_jax.io import foxglove_scene as scene
 from dhal_jax.io.files import atomic_path
 from dhal_jax.io.style import mode_color
 
@@ -34,10 +39,10 @@ DYNAMICS_NAMES = (
     + tuple(f"contact_{leg}" for leg in robot.FREE_FEET)
 )
 
-#: Required arrays (leading axis T) and their trailing shapes; ``K`` is the number of modes.
+#: Required arrays (leading axis T) and their trailing shapes; ``K`` is the number of modes,
+#: ``nq`` the model's (robot and board) generalized coordinates.
 ROLLOUT_FIELDS = {
-    "time": (),
-    "base_pos": (3,), "base_quat": (4,), "deck_pos": (3,), "deck_quat": (4,),
+    "time": (), "qpos": ("nq",),
     "q": (12,), "qd": (12,), "tau": (12,),
     "command": (3,), "phase": (), "glide_indicator": (), "push_indicator": (),
     "mode": (), "mode_probs": ("K",),
@@ -46,172 +51,69 @@ ROLLOUT_FIELDS = {
     "reward": (3,), "done": (),
 }
 
-_NUM = {"type": "number"}
-_TIME = {"type": "object", "title": "time",
-         "properties": {"sec": {"type": "integer", "minimum": 0},
-                        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}},
-         "required": ["sec", "nsec"]}
+#: The Foxglove layout (3D scene, mode/phase plots, predicted vs actual) for these logs.
+FOXGLOVE_LAYOUT = Path(__file__).resolve().parent.parent / "assets" / "foxglove_layout.json"
+#: The body whose geoms show the automaton's mode colour (the LED of paper Fig. 3c).
+MODE_BODY = "trunk"
+
+#: ``{topic: (schema title, description)}`` of the JSON channels.
+JSON_CHANNELS = {
+    "/command": ("dhal.Command", "velocity command (m/s, rad/s)"),
+    "/phase": ("dhal.Phase", "phase signal and glide/push indicators (paper Table II)"),
+    "/automaton/mode": ("dhal.Mode", "mode chosen by the hybrid automaton, 0-based, and its "
+                                     "softmax probabilities (paper Sec. III-B)"),
+    "/automaton/dynamics": ("dhal.DynamicsPrediction", "decoder output of the selected mode vs "
+                            "the next clean frame and free-foot contacts (paper Eqs. 3, 6-7)"),
+    "/contacts": ("dhal.Contacts", "foot-deck, foot-ground and wheel-ground contacts"),
+    "/reward": ("dhal.RewardGroups", "per-step reward group totals (glide, push, sim2real critics)"),
+    "/episode": ("dhal.Episode", "control step index and episode end"),
+}
+#: Typed channels (Foxglove schemas) and their SDK channel classes.
+TYPED_CHANNELS = {
+    "/tf": fc.FrameTransformsChannel, "/joint_states": fc.JointStatesChannel,
+    "/scene/terrain": fc.SceneUpdateChannel, "/scene/bodies": fc.SceneUpdateChannel,
+    "/scene/collision": fc.SceneUpdateChannel,
+}
 
 
-def _obj(properties: dict, title: str = "", description: str = "") -> dict:
-    out = {"type": "object", "properties": properties, "required": list(properties)}
-    if title:
-        out["title"] = title
-    if description:
-        out["description"] = description
-    return out
+def json_schema(sample, title: str = "", description: str = "") -> dict:
+    """JSON schema of a message built from plain numbers, booleans, strings, lists and dicts."""
+    if isinstance(sample, dict):
+        out = {"type": "object", "properties": {k: json_schema(v) for k, v in sample.items()},
+               "required": list(sample)}
+        out.update({k: v for k, v in (("title", title), ("description", description)) if v})
+        return out
+    if isinstance(sample, list):
+        return {"type": "array", "items": json_schema(sample[0]) if sample else {}}
+    kinds = ((bool, "boolean"), (int, "integer"), (float, "number"), (str, "string"))
+    return {"type": next(name for kind, name in kinds if isinstance(sample, kind))}
 
 
-def _named(names, item) -> dict:
-    return _obj({n: item for n in names})
-
-
-def _num_array(length: int | None = None) -> dict:
-    out = {"type": "array", "items": _NUM}
-    if length is not None:
-        out.update(minItems=length, maxItems=length)
-    return out
-
-
-_VEC3 = _obj({"x": _NUM, "y": _NUM, "z": _NUM}, "foxglove.Vector3")
-_QUAT = _obj({"x": _NUM, "y": _NUM, "z": _NUM, "w": _NUM}, "foxglove.Quaternion")
-_TRANSFORM = _obj({"timestamp": _TIME, "parent_frame_id": {"type": "string"},
-                   "child_frame_id": {"type": "string"}, "translation": _VEC3, "rotation": _QUAT},
-                  "foxglove.FrameTransform")
-_STRINGS = {"type": "array", "items": {"type": "string"}}
-_POSE = _obj({"position": _VEC3, "orientation": _QUAT}, "foxglove.Pose")
-_COLOR = _obj({"r": _NUM, "g": _NUM, "b": _NUM, "a": _NUM}, "foxglove.Color")
-_CUBE = _obj({"pose": _POSE, "size": _VEC3, "color": _COLOR}, "foxglove.CubePrimitive")
-_EMPTY = {"type": "array", "maxItems": 0}
-#: Primitive lists of a foxglove.SceneEntity; the log uses only cubes.
-_PRIMITIVES = ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models")
-_ENTITY = _obj({"timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"},
-                "lifetime": _TIME, "frame_locked": {"type": "boolean"}, "metadata": _EMPTY,
-                **{k: ({"type": "array", "items": _CUBE} if k == "cubes" else _EMPTY)
-                   for k in _PRIMITIVES}}, "foxglove.SceneEntity")
-SCENE_SCHEMA = _obj({"deletions": _EMPTY, "entities": {"type": "array", "items": _ENTITY}},
-                    "foxglove.SceneUpdate", "trunk and deck boxes; the trunk shows the mode colour")
-_DECK_COLOR = (0.55, 0.33, 0.16)
-
-
-def channel_schemas(num_modes: int) -> dict:
-    """``{topic: (schema name, JSON schema)}`` of every channel the rollout log writes."""
-    bool_map = {"type": "boolean"}
-    return {
-        "/tf": ("foxglove.FrameTransforms",
-                _obj({"transforms": {"type": "array", "items": _TRANSFORM}},
-                     "foxglove.FrameTransforms", "world->trunk and world->deck poses")),
-        "/joint_states": ("dhal.JointState", _obj(
-            {"timestamp": _TIME, "name": _STRINGS, "position": _num_array(12),
-             "velocity": _num_array(12), "effort": _num_array(12)},
-            "dhal.JointState", "Go1 joints (rad, rad/s, N m), FR FL RR RL x hip thigh calf")),
-        "/command": ("dhal.Command", _obj({"vx": _NUM, "vy": _NUM, "yaw_rate": _NUM},
-                                          "dhal.Command", "velocity command (m/s, rad/s)")),
-        "/phase": ("dhal.Phase", _obj({"phase": _NUM, "glide_indicator": _NUM,
-                                       "push_indicator": _NUM},
-                                      "dhal.Phase", "phase signal and indicators (Table II)")),
-        "/automaton/mode": ("dhal.Mode", _obj(
-            {"mode": {"type": "integer", "minimum": 0, "maximum": num_modes - 1},
-             "probabilities": _num_array(num_modes)},
-            "dhal.Mode", "mode chosen by the hybrid automaton and its softmax probabilities")),
-        "/automaton/dynamics": ("dhal.DynamicsPrediction", _obj(
-            {"predicted": _named(DYNAMICS_NAMES, _NUM), "actual": _named(DYNAMICS_NAMES, _NUM),
-             "error_norm": _NUM},
-            "dhal.DynamicsPrediction",
-            "decoder output of the selected mode vs the next clean frame and free-foot contacts")),
-        "/contacts": ("dhal.Contacts", _obj(
-            {"feet_on_board": _named(robot.LEGS, bool_map),
-             "feet_on_ground": _named(robot.LEGS, bool_map),
-             "wheels_on_ground": _named(robot.WHEEL_GEOMS, bool_map),
-             "num_feet_on_board": {"type": "integer", "minimum": 0, "maximum": 4}},
-            "dhal.Contacts", "foot-deck, foot-ground and wheel-ground contacts")),
-        "/reward": ("dhal.RewardGroups", _obj(
-            {g: _NUM for g in REWARD_GROUPS + ("total",)},
-            "dhal.RewardGroups", "per-step reward group totals (glide, push, sim2real critics)")),
-        "/episode": ("dhal.Episode", _obj({"step": {"type": "integer", "minimum": 0},
-                                           "done": bool_map},
-                                          "dhal.Episode", "control step index and episode end")),
-    }
-
-
-def scene_boxes(model) -> dict:
-    """``{frame: (centre (3,), orientation wxyz (4,), full size (3,))}`` in the frame: the
-    largest box geom of the ``trunk`` and ``deck`` bodies (visual or collision)."""
-    import mujoco
-
-    out = {}
-    for frame in ("trunk", "deck"):
-        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, frame)
-        boxes = [g for g in range(model.ngeom) if model.geom_bodyid[g] == body
-                 and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX] if body >= 0 else []
-        if not boxes:
-            raise ValueError(f"model has no body {frame!r} with a box geom")
-        geom = max(boxes, key=lambda g: float(np.prod(model.geom_size[g])))
-        out[frame] = (np.array(model.geom_pos[geom]), np.array(model.geom_quat[geom]),
-                      2.0 * np.array(model.geom_size[geom]))
-    return out
-
-
-def _scene_message(boxes: dict, stamp: dict, mode: int) -> dict:
-
-    colors = {"trunk": mode_color(mode), "deck": _DECK_COLOR}
-    entities = []
-    for frame, (centre, quat, size) in boxes.items():
-        r, g, b = colors[frame]
-        cube = {"pose": {"position": _xyz(centre), "orientation": _xyzw(quat)},
-                "size": _xyz(size), "color": {"r": r, "g": g, "b": b, "a": 0.9}}
-        entity = {"timestamp": stamp, "frame_id": frame, "id": frame, "lifetime": _time(0),
-                  "frame_locked": True, "metadata": []}
-        entity.update({k: [cube] if k == "cubes" else [] for k in _PRIMITIVES})
-        entities.append(entity)
-    return {"deletions": [], "entities": entities}
-
-
-def check_rollout_fields(steps: dict) -> int:
+def check_rollout_fields(steps: dict, nq: int) -> int:
     """Validate the arrays of a rollout; returns ``T``. Raises ``ValueError`` naming a problem."""
     missing = [k for k in ROLLOUT_FIELDS if k not in steps]
     if missing:
         raise ValueError(f"rollout lacks field(s) {', '.join(missing)}")
     length = np.shape(steps["time"])[0]
-    num_modes = np.shape(steps["mode_probs"])[-1]
+    sizes = {"K": np.shape(steps["mode_probs"])[-1], "nq": nq}
     for name, trailing in ROLLOUT_FIELDS.items():
-        want = (length,) + tuple(num_modes if d == "K" else d for d in trailing)
+        want = (length,) + tuple(sizes.get(d, d) for d in trailing)
         if np.shape(steps[name]) != want:
             raise ValueError(f"rollout field {name!r} has shape {np.shape(steps[name])}, want {want}")
     return length
-
-
-def _time(ns: int) -> dict:
-    return {"sec": int(ns // 1_000_000_000), "nsec": int(ns % 1_000_000_000)}
-
-
-def _xyz(v) -> dict:
-    return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2])}
-
-
-def _xyzw(wxyz) -> dict:
-    return {"x": float(wxyz[1]), "y": float(wxyz[2]), "z": float(wxyz[3]), "w": float(wxyz[0])}
 
 
 def _floats(v) -> list:
     return [float(x) for x in v]
 
 
-def step_messages(steps: dict, t: int, stamp_ns: int) -> dict:
-    """``{topic: message dict}`` for control step ``t`` of a rollout."""
-    stamp = _time(stamp_ns)
+def json_messages(steps: dict, t: int) -> dict:
+    """``{topic: message dict}`` of the JSON channels for control step ``t`` of a rollout."""
     pred = steps["predicted_dynamics"][t]
     act = steps["actual_dynamics"][t]
     board = steps["foot_board_contact"][t] > 0.5
     reward = steps["reward"][t]
     return {
-        "/tf": {"transforms": [
-            {"timestamp": stamp, "parent_frame_id": "world", "child_frame_id": child,
-             "translation": _xyz(steps[f"{key}_pos"][t]), "rotation": _xyzw(steps[f"{key}_quat"][t])}
-            for child, key in (("trunk", "base"), ("deck", "deck"))]},
-        "/joint_states": {"timestamp": stamp, "name": list(robot.JOINT_NAMES),
-                          "position": _floats(steps["q"][t]), "velocity": _floats(steps["qd"][t]),
-                          "effort": _floats(steps["tau"][t])},
         "/command": dict(zip(("vx", "vy", "yaw_rate"), _floats(steps["command"][t]))),
         "/phase": {"phase": float(steps["phase"][t]),
                    "glide_indicator": float(steps["glide_indicator"][t]),
@@ -232,37 +134,47 @@ def step_messages(steps: dict, t: int, stamp_ns: int) -> dict:
     }
 
 
-def write_rollout_mcap(path, steps: dict, boxes: dict | None = None, start_ns: int = 0) -> Path:
-    """Write a rollout (``ROLLOUT_FIELDS`` arrays) as an MCAP log at ``path``; returns the path.
+def joint_states(steps: dict, t: int, stamp_ns: int) -> fm.JointStates:
+    """The 12 Go1 joints (rad, rad/s, N m) at control step ``t``."""
+    joints = [fm.JointState(name=name, position=float(q), velocity=float(qd), effort=float(tau))
+              for name, q, qd, tau in zip(robot.JOINT_NAMES, steps["q"][t], steps["qd"][t], steps["tau"][t])]
+    return fm.JointStates(timestamp=scene.timestamp(stamp_ns), joints=joints)
 
-    ``boxes`` (``scene_boxes(model)``) adds a ``/scene`` channel (``foxglove.SceneUpdate``):
-    trunk and deck boxes in their frames, the trunk coloured by the current mode.
-    Log and publish times are ``start_ns + time * 1e9`` (simulation time since the start).
+
+def write_rollout_mcap(path, steps: dict, model, start_ns: int = 0) -> Path:
+    """Write a rollout (``ROLLOUT_FIELDS`` arrays, ``qpos`` of ``model``, the ``mujoco.MjModel``
+    the rollout ran in) as an MCAP log at ``path``; returns the path.
+
+    Log times are ``start_ns + time * 1e9`` (simulation time since the start); the static
+    scene (terrain, collision geoms) is written once, at the first step, the moving bodies at
+    every step with the ``MODE_BODY`` geoms in the mode's colour.
     """
-    length = check_rollout_fields(steps)
+    length = check_rollout_fields(steps, model.nq)
     steps = {k: np.asarray(v) for k, v in steps.items()}
-    schemas = channel_schemas(int(steps["mode_probs"].shape[-1]))
-    if boxes is not None:
-        schemas["/scene"] = ("foxglove.SceneUpdate", SCENE_SCHEMA)
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as stream:
-            writer = Writer(stream)
-            writer.start(profile="", library="dhal_jax")
-            channels = {}
-            for topic, (name, schema) in schemas.items():
-                sid = writer.register_schema(name=name, encoding="jsonschema",
-                                             data=json.dumps(schema).encode())
-                channels[topic] = writer.register_channel(topic=topic, message_encoding="json",
-                                                          schema_id=sid)
-            for t in range(length):
-                stamp = start_ns + int(round(float(steps["time"][t]) * 1e9))
-                messages = step_messages(steps, t, stamp)
-                if boxes is not None:
-                    messages["/scene"] = _scene_message(boxes, _time(stamp), int(steps["mode"][t]))
-                for topic, message in messages.items():
-                    writer.add_message(channels[topic], log_time=stamp, publish_time=stamp,
-                                       data=json.dumps(message).encode(), sequence=t)
-            writer.finish()
-            stream.flush()
-            os.fsync(stream.fileno())
+    stamps = [start_ns + int(round(float(t) * 1e9)) for t in steps["time"]]
+    data = mujoco.MjData(model)
+    model_scene = scene.ModelScene(model, MODE_BODY)
+    static = model_scene.static_updates(stamps[0])
+    first = json_messages(steps, 0)
+    context = foxglove.Context()     # this file's own channels, apart from any other log
+    with atomic_path(path) as tmp, open(tmp, "wb") as stream:
+        with foxglove.open_mcap(stream, context=context):
+            typed = {topic: cls(topic, context=context) for topic, cls in TYPED_CHANNELS.items()
+                     if topic not in scene.STATIC_TOPICS or topic in static}
+            plain = {topic: foxglove.Channel(topic, schema=json_schema(first[topic], *info),
+                                             context=context)
+                     for topic, info in JSON_CHANNELS.items()}
+            for topic, update in static.items():
+                typed[topic].log(update, log_time=stamps[0])
+            for t, stamp in enumerate(stamps):
+                data.qpos[:] = steps["qpos"][t]
+                mujoco.mj_kinematics(model, data)
+                mode_rgba = (*mode_color(int(steps["mode"][t])), 1.0)
+                typed["/tf"].log(scene.frame_transforms(model, data, stamp), log_time=stamp)
+                typed["/joint_states"].log(joint_states(steps, t, stamp), log_time=stamp)
+                typed["/scene/bodies"].log(model_scene.bodies_update(stamp, mode_rgba), log_time=stamp)
+                for topic, message in json_messages(steps, t).items():
+                    plain[topic].log(message, log_time=stamp)
+        stream.flush()
+        os.fsync(stream.fileno())
     return Path(path)
