@@ -19,8 +19,9 @@ from dhal_jax.io.style import mode_color
 from rollout_fakes import flat_model, synthetic_rollout
 
 STATIC = set(scene.STATIC_TOPICS)
+SCENE_TOPICS = ("/scene/terrain", "/scene/bodies", "/scene/collision")
 SCHEMAS = {"/tf": "foxglove.FrameTransforms", "/joint_states": "foxglove.JointStates",
-           **{t: "foxglove.SceneUpdate" for t in ("/scene/terrain", "/scene/bodies", "/scene/collision")}}
+           **{t: "foxglove.SceneUpdate" for t in SCENE_TOPICS}}
 
 
 class JsonDecoderFactory(McapDecoderFactory):
@@ -57,7 +58,8 @@ def test_channels_and_schemas(log):
     for topic, ch in topics.items():
         schema = summary.schemas[ch.schema_id]
         if topic in SCHEMAS:
-            assert (schema.name, schema.encoding, ch.message_encoding) == (SCHEMAS[topic], "protobuf", "protobuf")
+            assert schema.name == SCHEMAS[topic]
+            assert schema.encoding == ch.message_encoding == "protobuf"
         else:
             assert ch.message_encoding == "json" and schema.encoding == "jsonschema"
             parsed = json.loads(schema.data)
@@ -90,8 +92,9 @@ def test_every_body_has_a_transform_that_matches_forward_kinematics(log):
             parent = names[model.body_parentid[b]]
             assert x.parent_frame_id == parent
             offset, q = np.zeros(3), np.zeros(4)
-            mujoco.mju_rotVecQuat(offset, [x.translation.x, x.translation.y, x.translation.z], quat[parent])
-            mujoco.mju_mulQuat(q, quat[parent], [x.rotation.w, x.rotation.x, x.rotation.y, x.rotation.z])
+            r, v = x.rotation, x.translation
+            mujoco.mju_rotVecQuat(offset, [v.x, v.y, v.z], quat[parent])
+            mujoco.mju_mulQuat(q, quat[parent], [r.w, r.x, r.y, r.z])
             pos[names[b]], quat[names[b]] = pos[parent] + offset, q
             np.testing.assert_allclose(pos[names[b]], data.xpos[b], atol=1e-9)
             np.testing.assert_allclose(q, data.xquat[b], atol=1e-9)
@@ -100,7 +103,7 @@ def test_every_body_has_a_transform_that_matches_forward_kinematics(log):
 def test_scene_entities_cover_every_geom_and_the_trunk_shows_the_mode(log):
     model, steps, _, messages = log
     entities = {}
-    for topic in ("/scene/terrain", "/scene/collision", "/scene/bodies"):
+    for topic in SCENE_TOPICS:
         for e in _on(messages, topic)[0][2].entities:
             assert e.id not in entities
             entities[e.id] = e
@@ -148,7 +151,7 @@ def test_every_geom_type_becomes_foxglove_primitives(tmp_path):
     path = write_rollout_mcap(tmp_path / "types.mcap", synthetic_rollout(length=3, model=model), model)
     _, messages = read_log(path)
     prims = {}
-    for topic in ("/scene/terrain", "/scene/collision", "/scene/bodies"):
+    for topic in SCENE_TOPICS:
         prims.update({e.id: e for e in _on(messages, topic)[0][2].entities})
     size = lambda p: [p.size.x, p.size.y, p.size.z]        # noqa: E731
     np.testing.assert_allclose(size(prims["box"].cubes[0]), [0.2, 0.4, 0.6])
@@ -234,7 +237,7 @@ def test_layout_panels_read_channels_of_the_log(log):
     for topic, _, msg in messages:
         first.setdefault(topic, msg)
     three_d = layout["configById"]["3D!scene"]
-    assert set(three_d["topics"]) == {t for t in SCHEMAS if t.startswith("/scene/")}
+    assert set(three_d["topics"]) == set(SCENE_TOPICS)
     assert three_d["followTf"] in {scene.body_name(model, b) for b in range(model.nbody)}
     paths = [p["value"] for cfg in layout["configById"].values() for p in cfg.get("paths", [])]
     assert len(paths) >= 10

@@ -119,8 +119,9 @@ def geom_primitives(model, geom: int, rgba=None) -> dict:
         return {"spheres": [fm.SpherePrimitive(pose=pose, size=_vec(diameter), color=fill)]}
     if kind in (_G.mjGEOM_CYLINDER, _G.mjGEOM_CAPSULE):
         radius, half = size[0], size[1]
-        out = {"cylinders": [fm.CylinderPrimitive(pose=pose, size=_vec((2 * radius, 2 * radius, 2 * half)),
-                                                  bottom_scale=1.0, top_scale=1.0, color=fill)]}
+        extent = _vec((2 * radius, 2 * radius, 2 * half))
+        out = {"cylinders": [fm.CylinderPrimitive(pose=pose, size=extent, bottom_scale=1.0,
+                                                  top_scale=1.0, color=fill)]}
         if kind == _G.mjGEOM_CAPSULE:
             ends = []
             for sign in (-1.0, 1.0):
@@ -139,8 +140,9 @@ def geom_primitives(model, geom: int, rgba=None) -> dict:
         return {"triangles": [_triangles(points, faces, rgba, pose, shade=0.75 + 0.25 * height)]}
     if kind == _G.mjGEOM_MESH:
         mesh = int(model.geom_dataid[geom])
-        verts = model.mesh_vert[model.mesh_vertadr[mesh]:model.mesh_vertadr[mesh] + model.mesh_vertnum[mesh]]
-        faces = model.mesh_face[model.mesh_faceadr[mesh]:model.mesh_faceadr[mesh] + model.mesh_facenum[mesh]]
+        vert, face = model.mesh_vertadr[mesh], model.mesh_faceadr[mesh]
+        verts = model.mesh_vert[vert:vert + model.mesh_vertnum[mesh]]
+        faces = model.mesh_face[face:face + model.mesh_facenum[mesh]]
         return {"triangles": [_triangles(verts, faces, rgba, pose)]}
     raise ValueError(f"geom {geom_label(model, geom)!r} has a type ({kind}) with no Foxglove primitive")
 
@@ -195,5 +197,6 @@ class ModelScene:
 
     def bodies_update(self, stamp_ns: int, highlight_rgba: tuple) -> fm.SceneUpdate:
         """Every geom of the moving bodies (topic ``/scene/bodies``)."""
-        return fm.SceneUpdate(entities=[geom_entity(self.model, g, stamp_ns, self._primitives(g, highlight_rgba))
-                                        for g in self.groups["bodies"]])
+        return fm.SceneUpdate(entities=[
+            geom_entity(self.model, g, stamp_ns, self._primitives(g, highlight_rgba))
+            for g in self.groups["bodies"]])

@@ -136,8 +136,9 @@ def json_messages(steps: dict, t: int) -> dict:
 
 def joint_states(steps: dict, t: int, stamp_ns: int) -> fm.JointStates:
     """The 12 Go1 joints (rad, rad/s, N m) at control step ``t``."""
+    rows = zip(robot.JOINT_NAMES, steps["q"][t], steps["qd"][t], steps["tau"][t])
     joints = [fm.JointState(name=name, position=float(q), velocity=float(qd), effort=float(tau))
-              for name, q, qd, tau in zip(robot.JOINT_NAMES, steps["q"][t], steps["qd"][t], steps["tau"][t])]
+              for name, q, qd, tau in rows]
     return fm.JointStates(timestamp=scene.timestamp(stamp_ns), joints=joints)
 
 
