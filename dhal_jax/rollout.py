@@ -188,5 +188,5 @@ def run_episodes(env, params, cfg, key, num_envs: int, num_steps: int | None = N
 
 
 def episode(records: dict, index: int = 0) -> dict:
-    """Env ``index`` of a rollout: arrays with leading axis T (``mcap_log.ROLLOUT_FIELDS``...)."""
+    """Env ``index`` of a rollout: arrays with leading axis T (``io.record.ROLLOUT_FIELDS``...)."""
     return {k: np.asarray(v[index]) for k, v in records.items()}

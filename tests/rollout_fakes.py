@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from dhal_jax.io.mcap_log import DYNAMICS_NAMES, ROLLOUT_FIELDS
+from dhal_jax.io.record import DYNAMICS_NAMES, ROLLOUT_FIELDS
 
 
 def flat_model():

@@ -13,8 +13,9 @@ from mcap_protobuf.decoder import DecoderFactory
 from dhal_jax import MJCF_DIR
 from dhal_jax.envs import robot
 from dhal_jax.io import foxglove_scene as scene
-from dhal_jax.io.mcap_log import (DYNAMICS_NAMES, FOXGLOVE_LAYOUT, JSON_CHANNELS, MODE_BODY,
-                                  TYPED_CHANNELS, json_schema, write_rollout_mcap)
+from dhal_jax.io.mcap_log import (FOXGLOVE_LAYOUT, JSON_CHANNELS, MODE_BODY, TYPED_CHANNELS, json_schema,
+                                  write_rollout_mcap)
+from dhal_jax.io.record import DYNAMICS_NAMES
 from dhal_jax.io.style import mode_color
 from rollout_fakes import flat_model, synthetic_rollout
 

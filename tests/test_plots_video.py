@@ -168,7 +168,7 @@ def test_play_writes_every_output(played):
 
 def test_rollout_records_are_aligned(played):
     from dhal_jax.envs import robot
-    from dhal_jax.io.mcap_log import DYNAMICS_NAMES
+    from dhal_jax.io.record import DYNAMICS_NAMES
     from dhal_jax.rollout import run_rollout
 
     env, params, cfg, _, _ = played

@@ -27,29 +27,8 @@ from dhal_jax.envs import robot
 from dhal_jax.envs.rewards import GROUPS as REWARD_GROUPS
 from dhal_jax.io import foxglove_scene as scene
 from dhal_jax.io.files import atomic_path
+from dhal_jax.io.record import DYNAMICS_NAMES, check_rollout_fields
 from dhal_jax.io.style import mode_color
-
-#: Names of the 33 clean-frame entries (the actor frame without command and last action)
-#: followed by the 3 free-foot contacts: the automaton's dynamics target (paper Eq. 3).
-DYNAMICS_NAMES = (
-    ("roll", "pitch", "angvel_x", "angvel_y", "angvel_z", "gravity_x", "gravity_y", "gravity_z")
-    + tuple(f"dq_{j}" for j in robot.JOINT_NAMES)
-    + tuple(f"qd_{j}" for j in robot.JOINT_NAMES)
-    + ("phase",)
-    + tuple(f"contact_{leg}" for leg in robot.FREE_FEET)
-)
-
-#: Required arrays (leading axis T) and their trailing shapes; ``K`` is the number of modes,
-#: ``nq`` the model's (robot and board) generalized coordinates.
-ROLLOUT_FIELDS = {
-    "time": (), "qpos": ("nq",),
-    "q": (12,), "qd": (12,), "tau": (12,),
-    "command": (3,), "phase": (), "glide_indicator": (), "push_indicator": (),
-    "mode": (), "mode_probs": ("K",),
-    "predicted_dynamics": (len(DYNAMICS_NAMES),), "actual_dynamics": (len(DYNAMICS_NAMES),),
-    "foot_board_contact": (4,), "foot_ground_contact": (4,), "wheel_contact": (4,),
-    "reward": (3,), "done": (),
-}
 
 #: The Foxglove layout (3D scene, mode/phase plots, predicted vs actual) for these logs.
 FOXGLOVE_LAYOUT = Path(__file__).resolve().parent.parent / "assets" / "foxglove_layout.json"
@@ -87,20 +66,6 @@ def json_schema(sample, title: str = "", description: str = "") -> dict:
         return {"type": "array", "items": json_schema(sample[0]) if sample else {}}
     kinds = ((bool, "boolean"), (int, "integer"), (float, "number"), (str, "string"))
     return {"type": next(name for kind, name in kinds if isinstance(sample, kind))}
-
-
-def check_rollout_fields(steps: dict, nq: int) -> int:
-    """Validate the arrays of a rollout; returns ``T``. Raises ``ValueError`` naming a problem."""
-    missing = [k for k in ROLLOUT_FIELDS if k not in steps]
-    if missing:
-        raise ValueError(f"rollout lacks field(s) {', '.join(missing)}")
-    length = np.shape(steps["time"])[0]
-    sizes = {"K": np.shape(steps["mode_probs"])[-1], "nq": nq}
-    for name, trailing in ROLLOUT_FIELDS.items():
-        want = (length,) + tuple(sizes.get(d, d) for d in trailing)
-        if np.shape(steps[name]) != want:
-            raise ValueError(f"rollout field {name!r} has shape {np.shape(steps[name])}, want {want}")
-    return length
 
 
 def _floats(v) -> list:
@@ -150,7 +115,7 @@ def write_rollout_mcap(path, steps: dict, model, start_ns: int = 0) -> Path:
     scene (terrain, collision geoms) is written once, at the first step, the moving bodies at
     every step with the ``MODE_BODY`` geoms in the mode's colour.
     """
-    length = check_rollout_fields(steps, model.nq)
+    check_rollout_fields(steps, model.nq)
     steps = {k: np.asarray(v) for k, v in steps.items()}
     stamps = [start_ns + int(round(float(t) * 1e9)) for t in steps["time"]]
     data = mujoco.MjData(model)

@@ -18,7 +18,8 @@ import numpy as np  # noqa: E402
 
 from dhal_jax.envs import robot  # noqa: E402
 from dhal_jax.io.files import atomic_path  # noqa: E402
-from dhal_jax.io.mcap_log import DYNAMICS_NAMES, REWARD_GROUPS  # noqa: E402
+from dhal_jax.envs.rewards import GROUPS as REWARD_GROUPS  # noqa: E402
+from dhal_jax.io.record import DYNAMICS_NAMES  # noqa: E402
 from dhal_jax.io.style import mode_color  # noqa: E402
 
 #: Index of ``dq_<joint>`` (q - q_default) inside the dynamics vector.
