@@ -1,20 +1,26 @@
 """Training metrics: one JSON line per iteration, TensorBoard scalars, a live progress line.
 
 ``MetricsLogger(run_dir)`` appends to ``run_dir/metrics.jsonl`` and writes TensorBoard
-events under ``run_dir/tb/`` (tensorboardX). On resume from iteration ``s`` it first drops
-records of iterations >= ``s`` (left by the killed run after its last checkpoint) from both.
-``progress_line`` formats the one-line status the trainer prints after every chunk.
+events under ``run_dir/tb/`` (tensorboardX); with ``wandb_project`` set it also logs every
+record to Weights & Biases (the ``wandb`` extra; the run's id is its directory name, so a
+resumed run continues the same W&B run). On resume from iteration ``s`` it first drops
+records of iterations >= ``s`` (left by the killed run after its last checkpoint) from
+``metrics.jsonl`` and TensorBoard (W&B keeps the first value logged at a step). ``progress_line`` formats the one-line status the trainer prints after every chunk.
 """
 
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
+from dhal_jax.config_utils import ConfigError
 from dhal_jax.envs.rewards import GROUPS
 
 
 def _truncate_jsonl(path: Path, start_iteration: int) -> None:
+    """Keep the whole records of iterations < ``start_iteration``; replaced atomically, so a
+    kill during the rewrite leaves the old file."""
     if not path.exists():
         return
     kept = []
@@ -24,7 +30,19 @@ def _truncate_jsonl(path: Path, start_iteration: int) -> None:
                 kept.append(line)
         except (json.JSONDecodeError, KeyError, TypeError):
             continue  # a line cut short by a kill
-    path.write_text("".join(k + "\n" for k in kept))
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text("".join(k + "\n" for k in kept))
+    os.replace(tmp, path)
+
+
+def _wandb_run(project: str, run_dir: Path, config: dict):
+    """A Weights & Biases run for ``run_dir`` (resumed when it exists already)."""
+    try:
+        import wandb
+    except ImportError:
+        raise ConfigError("wandb logging needs the wandb package: pip install 'dhal_jax[wandb]'") from None
+    return wandb.init(project=project, id=run_dir.resolve().name, name=run_dir.name, dir=str(run_dir),
+                      config=config, resume="allow")
 
 
 def format_duration(seconds: float) -> str:
@@ -56,9 +74,11 @@ def progress_line(iteration: int, total: int, env_steps: int, steps_per_s: float
 class MetricsLogger:
     """Writes per-iteration records (dicts with an ``iteration`` key) to jsonl + TensorBoard."""
 
-    def __init__(self, run_dir, start_iteration: int = 0, tensorboard: bool = True, stream=None):
+    def __init__(self, run_dir, start_iteration: int = 0, tensorboard: bool = True, stream=None,
+                 wandb_project: str = "", config: dict | None = None):
         run_dir = Path(run_dir)
         self.path = run_dir / "metrics.jsonl"
+        self._wandb = _wandb_run(wandb_project, run_dir, config or {}) if wandb_project else None
         _truncate_jsonl(self.path, start_iteration)
         self._file = self.path.open("a")
         self._tb = None
@@ -71,11 +91,12 @@ class MetricsLogger:
     def write(self, records: list) -> None:
         for rec in records:
             self._file.write(json.dumps(rec) + "\n")
+            scalars = {k: v for k, v in rec.items() if k != "iteration" and isinstance(v, (int, float))}
             if self._tb is not None:
-                step = rec["iteration"]
-                for key, value in rec.items():
-                    if key != "iteration" and isinstance(value, (int, float)):
-                        self._tb.add_scalar(key, value, step)
+                for key, value in scalars.items():
+                    self._tb.add_scalar(key, value, rec["iteration"])
+            if self._wandb is not None:
+                self._wandb.log(scalars, step=rec["iteration"])
         self._file.flush()
         if self._tb is not None:
             self._tb.flush()
@@ -100,6 +121,8 @@ class MetricsLogger:
         self._file.close()
         if self._tb is not None:
             self._tb.close()
+        if self._wandb is not None:
+            self._wandb.finish()
 
 
 class RateMeter:
