@@ -47,6 +47,7 @@ from dhal_jax.envs.mjx_quiet import mjx
 from dhal_jax.config_utils import ConfigError, OneLineParser, check, fields_dict
 from dhal_jax.envs import make, robot
 from dhal_jax.envs.batching import vmap_envs
+from dhal_jax.runtime import configure_process
 
 
 def _platform() -> dict:
@@ -328,6 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    configure_process()     # XLA flags, before JAX starts a backend
     try:
         args = build_parser().parse_args(argv)
         check(getattr(args, "iterations", 1) >= 1 and getattr(args, "repeats", 1) >= 1,

@@ -42,9 +42,11 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from dhal_jax import resources
 from dhal_jax.config_utils import ConfigError, OneLineParser, check, replace_checked
 from dhal_jax.envs import robot
 from dhal_jax.envs.termination import CAUSES
+from dhal_jax.runtime import configure_process
 
 SCENARIOS = ("ceramic", "carpet", "disturbance", "slope", "step", "uneven")
 DEFAULT_COMMAND = (1.0, 0.0)
@@ -55,7 +57,7 @@ RIGHT_FEET = [robot.LEGS.index("FR"), robot.LEGS.index("RR")]
 #: Names of the last axis of a rollout's ``failure_causes`` (``rollout.FAILURE_METRICS``).
 FALL_CAUSES = CAUSES + ("non_finite",)
 
-SHIPPED_POLICY = Path(__file__).resolve().parent / "assets" / "policy"
+SHIPPED_POLICY = resources.shipped_policy_dir()
 
 _SCENARIO_OVERRIDES = {
     "ceramic": {},
@@ -334,6 +336,7 @@ def run_cli(argv, arg_parser, evaluate_fn) -> int:
 
 
 def main(argv=None) -> int:
+    configure_process()     # XLA flags, before JAX starts a backend
     return run_cli(argv, parser(), evaluate)
 
 

@@ -26,6 +26,7 @@ import numpy as np
 
 from dhal_jax.config_utils import OneLineParser
 from dhal_jax.envs import robot
+from dhal_jax.runtime import configure_process
 
 FORMAT = "dhal_jax.policy/1"
 GROUPS = ("selector", "encoders", "actor")
@@ -183,6 +184,7 @@ def numpy_policy(npz_path):
 
 
 def main(argv=None) -> int:
+    configure_process()     # XLA flags, before JAX starts a backend
     from dhal_jax.eval import cli_errors, load_skateboard_policy, print_error
 
     parser = OneLineParser(prog="python -m dhal_jax.export", description=__doc__.split("\n")[0])

@@ -25,6 +25,7 @@ from dhal_jax.io import plots
 from dhal_jax.io.mcap_log import scene_boxes, write_rollout_mcap
 from dhal_jax.io.video import RenderError, select_gl_backend, write_rollout_video
 from dhal_jax.rollout import cached_env, episode, run_rollout
+from dhal_jax.runtime import configure_process
 
 OUTPUTS = ("rollout.mcap", "rollout.mp4", "fig9_modes.png", "fig6_prediction.png", "fig10_tsne.png")
 
@@ -60,6 +61,7 @@ def play(params, learner_config, base_env_config, out_dir, seconds: float = 10.0
 
 
 def main(argv=None) -> int:
+    configure_process()     # XLA flags, before JAX starts a backend
     p = base_parser("python -m dhal_jax.play",
                     "Play one episode; write rollout.mcap/mp4 and the paper's figures.")
     p.add_argument("--scenario", default="ceramic", help=f"one of {', '.join(SCENARIOS)}")

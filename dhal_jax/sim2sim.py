@@ -34,6 +34,7 @@ from dhal_jax.envs.termination import CAUSES, termination_causes
 from dhal_jax.envs.types import SimFrame
 from dhal_jax.eval import DEFAULT_COMMAND, check_episodes, parser, run_cli, scenario_config, summarize
 from dhal_jax.learner import act
+from dhal_jax.runtime import configure_process
 
 
 def _rotate_inverse(quat, v):
@@ -217,6 +218,7 @@ def evaluate_c(params, learner_config, base_env_config, scenario: str, episodes:
 
 
 def main(argv=None) -> int:
+    configure_process()     # XLA flags, before JAX starts a backend
     p = parser("python -m dhal_jax.sim2sim")
     p.description = "Run a policy in C MuJoCo (no MJX) and report the eval metrics."
     return run_cli(argv, p, evaluate_c)

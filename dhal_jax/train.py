@@ -64,6 +64,7 @@ from dhal_jax.envs.batching import vmap_envs
 from dhal_jax.envs.types import State
 from dhal_jax.io.checkpoints import CheckpointError, Checkpointer, load_policy
 from dhal_jax.io.metrics import GROUPS, MetricsLogger, RateMeter, progress_line
+from dhal_jax.runtime import configure_process
 
 #: Fields that may change when resuming a run (everything else must match the checkpoint).
 RESUMABLE = ("iterations", "chunk", "checkpoint_every", "keep_checkpoints", "tensorboard", "devices",
@@ -715,6 +716,7 @@ def _fail(message, code: int) -> int:
 
 
 def main(argv=None) -> int:
+    configure_process()     # XLA flags, before JAX starts a backend
     try:
         parallel.maybe_initialize_distributed()
         args = _parser().parse_args(sys.argv[1:] if argv is None else argv)

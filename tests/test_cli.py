@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dhal_jax import bench, train
+from dhal_jax import bench, runtime, train
 from dhal_jax.config_utils import to_dict
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -90,7 +90,8 @@ def test_bench_train_reports_rates(capsys, monkeypatch):
                 "learner_share"):
         assert result[key] > 0, key
     assert result["num_envs"] == 32 and "device_memory" in result
-    assert result["xla_flags"] == "--xla_cpu_enable_fast_math=false" and result["backend"] == "cpu"
+    assert result["xla_flags"] == runtime.xla_flags("--xla_cpu_enable_fast_math=false", runtime.jaxlib_version())
+    assert result["backend"] == "cpu"
     assert result["overrides"] == {"learner.compute_dtype": "bfloat16"}
     assert np.isfinite(result["final_reward_total"])
 

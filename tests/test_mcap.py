@@ -8,7 +8,7 @@ import pytest
 from mcap.reader import make_reader
 
 from dhal_jax.envs import robot
-from dhal_jax import MJCF_DIR
+from dhal_jax.resources import mjcf_path
 from dhal_jax.io.mcap_log import DYNAMICS_NAMES, channel_schemas, scene_boxes, write_rollout_mcap
 from dhal_jax.io.style import mode_color
 from rollout_fakes import synthetic_rollout
@@ -110,7 +110,7 @@ def test_crash_mid_write_leaves_old_log(tmp_path, monkeypatch):
 
 
 def test_scene_channel_boxes_follow_the_mode(tmp_path):
-    model = mujoco.MjModel.from_xml_path(str(MJCF_DIR / "scene_flat.xml"))
+    model = mujoco.MjModel.from_xml_path(str(mjcf_path("scene_flat.xml")))
     boxes = scene_boxes(model)
     np.testing.assert_allclose(boxes["deck"][2], [0.75, 0.25, 0.02], rtol=1e-6)
     steps = synthetic_rollout(length=12)

@@ -1,11 +1,82 @@
-"""Package-level setup done on import."""
+"""Importing dhal_jax leaves the process alone; the tools set their XLA flags first thing."""
 
+import json
 import os
+import subprocess
+import sys
+from pathlib import Path
 
-import dhal_jax
+import pytest
+
+from dhal_jax import resources, runtime
+
+ROOT = Path(__file__).resolve().parent.parent
+TOOLS = ("train", "play", "eval", "sim2sim", "export", "bench", "experiments.mode_fit",
+         "experiments.pose_rewards", "experiments.push_probe", "experiments.slds",
+         "experiments.solver_niter")
+
+#: jax and mujoco set variables of their own on import (TF_CPP_MIN_LOG_LEVEL,
+#: PYOPENGL_PLATFORM under MUJOCO_GL): the probe imports them before it looks.
+_PROBE = """
+import contextlib, importlib, io, json, os, sys
+import jax, mujoco
+before = dict(os.environ)
+modules = {t: importlib.import_module("dhal_jax." + t) for t in sys.argv[1:]}
+after_import = dict(os.environ)
+flags = {}
+for tool, module in modules.items():
+    os.environ.pop("XLA_FLAGS", None)
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):
+        module.main(["--help"])
+    flags[tool] = os.environ.get("XLA_FLAGS")
+print(json.dumps({"import_changed": sorted(k for k in before.keys() | after_import.keys()
+                                             if before.get(k) != after_import.get(k)),
+                  "flags": flags}))
+"""
 
 
-def test_cpu_ynn_fusion_is_off_on_affected_jaxlib():
+@pytest.fixture(scope="module")
+def probe():
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env.update(JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
+    proc = subprocess.run([sys.executable, "-c", _PROBE, *TOOLS], capture_output=True, text=True,
+                          env=env, cwd=ROOT, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_importing_the_package_and_its_tools_leaves_the_environment_unchanged(probe):
+    assert probe["import_changed"] == []
+
+
+def test_each_tool_sets_its_xla_flags_before_parsing(probe):
+    expected = runtime.xla_flags("", runtime.jaxlib_version()) or None
+    assert probe["flags"] == {t: expected for t in TOOLS}
+
+
+@pytest.mark.parametrize("version, added", [((0, 10, 2), True), ((0, 11, 2), True),
+                                            ((0, 10, 1), False), ((0, 12, 0), False), ((), False)])
+def test_ynn_fusion_is_turned_off_on_affected_jaxlib(version, added):
     """jaxlib 0.10.2-0.11.x hang in XLA:CPU's YNN fusion on our rollouts (jax-ml/jax#39257)."""
-    if (0, 10, 2) <= dhal_jax.jaxlib_version() < (0, 12, 0):
-        assert "ynn_fusion_type" in os.environ.get("XLA_FLAGS", "")
+    user = "--xla_cpu_enable_fast_math=false"
+    assert runtime.xla_flags(user, version) == (f"{user} {runtime.YNN_OFF_FLAG}" if added else user)
+    mine = "--xla_cpu_experimental_ynn_fusion_type=default"
+    assert runtime.xla_flags(mine, version) == mine          # the user's own setting wins
+
+
+def test_configure_process_adds_the_flag_once(monkeypatch):
+    monkeypatch.setattr(runtime, "jaxlib_version", lambda: (0, 10, 2))
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+    runtime.configure_process()
+    runtime.configure_process()
+    assert os.environ["XLA_FLAGS"] == f"--xla_force_host_platform_device_count=2 {runtime.YNN_OFF_FLAG}"
+
+
+def test_a_source_checkout_uses_its_mjcf_folder():
+    """Imported from the checkout (PYTHONPATH or ``pip install -e``) there is no
+    dhal_jax/mjcf: the models come from mjcf/ at the repository root."""
+    if (ROOT / "dhal_jax" / "mjcf").is_dir():
+        pytest.skip("dhal_jax/mjcf exists in this tree")
+    assert resources.mjcf_dir() == ROOT / "mjcf"
+    assert resources.mjcf_path("scene_flat.xml").is_file()
+    assert (resources.shipped_policy_dir() / "3340").is_dir()

@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from dhal_jax import MJCF_DIR
+from dhal_jax.resources import mjcf_path
 from dhal_jax.envs import robot
 from dhal_jax.envs.config import SCENES
 
@@ -19,7 +19,7 @@ DT = 0.005
 
 
 def load(name):
-    return mujoco.MjModel.from_xml_path(str(MJCF_DIR / name))
+    return mujoco.MjModel.from_xml_path(str(mjcf_path(name)))
 
 
 def run(m, d, seconds, each=None):

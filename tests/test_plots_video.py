@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from dhal_jax import MJCF_DIR
+from dhal_jax.resources import mjcf_path
 from dhal_jax.io import plots, video
 from dhal_jax.io.style import mode_color
 from rollout_fakes import synthetic_rollout
@@ -95,7 +95,7 @@ def test_led_bar_colours():
 
 
 def test_video_of_scene_has_expected_frames(tmp_path):
-    model = mujoco.MjModel.from_xml_path(str(MJCF_DIR / "scene_flat.xml"))
+    model = mujoco.MjModel.from_xml_path(str(mjcf_path("scene_flat.xml")))
     length = 9
     qpos = np.tile(model.qpos0, (length, 1))
     qpos[:, 0] = np.linspace(0.0, 0.3, length)       # slide the trunk's free joint
@@ -113,7 +113,7 @@ def test_video_of_scene_has_expected_frames(tmp_path):
 
 
 def test_video_rejects_wrong_qpos(tmp_path):
-    model = mujoco.MjModel.from_xml_path(str(MJCF_DIR / "scene_flat.xml"))
+    model = mujoco.MjModel.from_xml_path(str(mjcf_path("scene_flat.xml")))
     with pytest.raises(ValueError, match="qpos"):
         video.write_rollout_video(tmp_path / "x.mp4", model, np.zeros((3, 2)), np.zeros(3, int))
 

@@ -16,7 +16,7 @@ per-env computation, each factorisation done inline, at a modest cost in CPU par
 
 import jax
 
-from dhal_jax import jaxlib_version
+from dhal_jax.runtime import jaxlib_version
 
 #: jaxlib 0.10's LAPACK kernels run a batch inline below this cost (module docstring)
 LAPACK_INLINE_COST = 200_000

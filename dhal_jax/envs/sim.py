@@ -17,10 +17,10 @@ import mujoco
 import numpy as np
 from dhal_jax.envs.mjx_quiet import mjx
 
-from dhal_jax import MJCF_DIR
 from dhal_jax.config_utils import check
 from dhal_jax.envs import robot
 from dhal_jax.envs.types import SimFrame
+from dhal_jax.resources import mjcf_path
 
 #: Geoms whose contacts are undesired collisions (SimFrame.collision_force order).
 COLLISION_GEOMS = ("trunk", "FR_calf", "RR_calf", "RL_calf")
@@ -29,7 +29,7 @@ PYRAMID_EDGES = 4
 
 
 def scene_path(scene: str):
-    return MJCF_DIR / f"scene_{scene}.xml"
+    return mjcf_path(f"scene_{scene}.xml")
 
 
 def load_scene(cfg) -> mujoco.MjModel:

@@ -46,6 +46,7 @@ from dhal_jax.eval import (alive_mask, json_main, load_skateboard_policy, scenar
                            support_states)
 from dhal_jax.experiments.slds import fit_dynamics
 from dhal_jax.rollout import cached_env, run_episodes
+from dhal_jax.runtime import configure_process
 
 #: Learner fields a variant may set: the automaton's and the VAEs' (the actor/critics are unused).
 VARIANT_FIELDS = ("num_modes", "selector_hidden", "gumbel_tau", "latent_dim", "decoder_hidden", "vae_beta",
@@ -143,6 +144,7 @@ def run(policy, variants: list, train: int, test: int, steps: int, batch: int, s
 
 
 def main(argv=None) -> int:
+    configure_process()     # XLA flags, before JAX starts a backend
     p = OneLineParser(prog="python -m dhal_jax.experiments.mode_fit", description=__doc__.split("\n")[0])
     p.add_argument("variants", nargs="*", default=["paper:"], metavar="NAME:key=value,...")
     p.add_argument("--train", type=int, default=64, help="episodes to fit on")

@@ -28,6 +28,7 @@ from dhal_jax.config_utils import ConfigError, OneLineParser, check, fields_dict
 from dhal_jax.envs import make, robot
 from dhal_jax.envs.config import EnvConfig
 from dhal_jax.eval import parse_command, parse_env_overrides, print_error, write_json
+from dhal_jax.runtime import configure_process
 
 #: pose -> (glide_reset_fraction selecting its keyframe at reset, joint targets held)
 POSES = {"glide": (1.0, robot.GLIDE_POSE), "push": (0.0, robot.DEFAULT_POSE)}
@@ -74,6 +75,7 @@ def pose_rewards(pose: str, seconds: float = 4.0, command=(1.0, 0.0), seed: int 
 
 
 def main(argv=None) -> int:
+    configure_process()     # XLA flags, before JAX starts a backend
     p = OneLineParser(prog="python -m dhal_jax.experiments.pose_rewards", description=__doc__.split("\n")[0])
     p.add_argument("--seconds", type=float, default=4.0)
     p.add_argument("--command", default="1.0,0.0", help="vx,yaw")

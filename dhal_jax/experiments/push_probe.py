@@ -29,6 +29,7 @@ from dhal_jax.eval import (DEFAULT_COMMAND, RIGHT_FEET, alive_mask, check_episod
                            scenario_config, summarize)
 from dhal_jax.experiments.pose_rewards import hold_action
 from dhal_jax.rollout import REWARD_TERMS, PushOverride, cached_env, run_episodes
+from dhal_jax.runtime import configure_process
 
 _STAND = robot.DEFAULT_POSE[:3]                        # the reference's push pose of a right leg
 _FOLD = np.array([robot.DEFAULT_POSE[0], 0.6, -2.55])  # thigh forward, calf folded to its action bound
@@ -83,6 +84,7 @@ def probe(policy, env_config, variant: str, episodes: int, seed: int = 0) -> dic
 
 
 def main(argv=None) -> int:
+    configure_process()     # XLA flags, before JAX starts a backend
     p = OneLineParser(prog="python -m dhal_jax.experiments.push_probe", description=__doc__.split("\n")[0])
     p.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated, of " + ", ".join(VARIANTS))
     p.add_argument("--episodes", type=int, default=32)

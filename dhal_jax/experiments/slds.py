@@ -38,6 +38,7 @@ import optax
 from dhal_jax import learner
 from dhal_jax.config_utils import ConfigError, OneLineParser, check, fields_dict, parse_value, replace_checked
 from dhal_jax.envs.types import ObsSpec
+from dhal_jax.runtime import configure_process
 
 #: Per true mode: rotation angle (rad), contraction of A_m = contraction x R(angle), offset b_m.
 MODES = ((0.8, 0.9, (1.0, 0.0)), (-0.8, 0.9, (-1.0, 0.0)), (0.0, 0.5, (0.0, 1.0)))
@@ -189,6 +190,7 @@ def run(cfg: SLDSConfig, mode_counts=(1, 3)) -> dict:
 
 
 def main(argv=None) -> int:
+    configure_process()     # XLA flags, before JAX starts a backend
     defaults = fields_dict(SLDSConfig())
     parser = OneLineParser(prog="python -m dhal_jax.experiments.slds",
                            description=" ".join(__doc__.split("\n\n")[0].split()),

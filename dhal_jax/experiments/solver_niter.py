@@ -27,6 +27,7 @@ import numpy as np
 from dhal_jax.envs.mjx_quiet import mjx
 from dhal_jax.eval import evaluate_scenarios, json_main, parser
 from dhal_jax.sim2sim import evaluate_c
+from dhal_jax.runtime import configure_process
 
 BATCHES = (4096, 8192)
 
@@ -78,6 +79,7 @@ def evaluate_counting(params, learner_config, base_env_config, scenario, *args):
 
 
 def main(argv=None) -> int:
+    configure_process()     # XLA flags, before JAX starts a backend
     p = parser("python -m dhal_jax.experiments.solver_niter")
     p.description = "Newton iterations and constraint rows per physics step of a policy's C MuJoCo episodes."
     p.set_defaults(scenario="ceramic", episodes=3, seconds=10.0)
