@@ -9,9 +9,9 @@ def flat_model():
     """The flat scene's ``mujoco.MjModel`` (robot, board, ground plane)."""
     import mujoco
 
-    from dhal_jax import MJCF_DIR
+    from dhal_jax.resources import mjcf_path
 
-    return mujoco.MjModel.from_xml_path(str(MJCF_DIR / "scene_flat.xml"))
+    return mujoco.MjModel.from_xml_path(str(mjcf_path("scene_flat.xml")))
 
 
 def synthetic_rollout(length: int = 40, num_modes: int = 3, seed: int = 0, dt: float = 0.02,

@@ -29,9 +29,10 @@ from dhal_jax.io import foxglove_scene as scene
 from dhal_jax.io.files import atomic_path
 from dhal_jax.io.record import DYNAMICS_NAMES, check_rollout_fields
 from dhal_jax.io.style import mode_color
+from dhal_jax.resources import package_path
 
 #: The Foxglove layout (3D scene, mode/phase plots, predicted vs actual) for these logs.
-FOXGLOVE_LAYOUT = Path(__file__).resolve().parent.parent / "assets" / "foxglove_layout.json"
+FOXGLOVE_LAYOUT = package_path("assets", "foxglove_layout.json")
 #: The body whose geoms show the automaton's mode colour (the LED of paper Fig. 3c).
 MODE_BODY = "trunk"
 
