@@ -275,25 +275,3 @@ def test_crash_mid_write_leaves_old_log(tmp_path):
         write_rollout_mcap(path, steps, model)
     assert path.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["rollout.mcap"]
-<<<<<<< HEAD
-=======
-
-
-def test_scene_channel_boxes_follow_the_mode(tmp_path):
-    model = mujoco.MjModel.from_xml_path(str(mjcf_path("scene_flat.xml")))
-    boxes = scene_boxes(model)
-    np.testing.assert_allclose(boxes["deck"][2], [0.75, 0.25, 0.02], rtol=1e-6)
-    steps = synthetic_rollout(length=12)
-    path = write_rollout_mcap(tmp_path / "scene.mcap", steps, boxes)
-    with open(path, "rb") as f:
-        reader = make_reader(f)
-        summary = reader.get_summary()
-        scene = [json.loads(m.data) for _, ch, m in reader.iter_messages(topics=["/scene"])]
-    names = {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
-    assert names["/scene"] == "foxglove.SceneUpdate" and len(scene) == 12
-    for t, msg in enumerate(scene):
-        trunk = {e["id"]: e for e in msg["entities"]}["trunk"]
-        assert trunk["frame_id"] == "trunk" and trunk["frame_locked"]
-        color = trunk["cubes"][0]["color"]
-        np.testing.assert_allclose([color["r"], color["g"], color["b"]], mode_color(int(steps["mode"][t])))
->>>>>>> packaging
