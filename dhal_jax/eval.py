@@ -18,14 +18,18 @@ sets them; ``--nominal`` turns the randomisation off (nominal robot and floor); 
     disturbance  ceramic with random trunk-velocity kicks (+-0.5 m/s) every 3 s
     slope, step, uneven   the scene files ``mjcf/scene_<name>.xml``
 
-Per episode (``episode_metrics``): success as in the paper = at least one full board-down
-and board-up cycle, more than 5 m travelled, no failure termination and no foot-board
-detachment (the FL foot leaving its deck marker). ``summarize`` aggregates a scenario:
+Per episode (``episode_metrics``): success as in the paper (Sec. V, Table III caption) = at
+least one full board-down and board-up cycle, more than 5 m travelled, no failure
+termination, no detachment from the board and no abrupt motion (``dhal_jax.criteria``: board
+tipped, wheels off the ground, board lifted, trunk far from the deck, robot off the board;
+trunk angular-velocity and acceleration spikes). ``summarize`` aggregates a scenario:
 success_rate, episodes, mean_distance, glide_feet_on_board_frac (share of glide-phase steps
 with >= 3 feet on the board), push_vel_tracking_error (mean |v_xy - command| in push phase,
 m/s), push_foot_off_board_frac (share of push-phase steps with FR or RR off the deck: how
 often it pushes), falls, fall_causes (falls per cause, ``FALL_CAUSES``: the termination
 conditions of ``envs.termination`` and a non-finite physics state; one fall can have several),
+detachments and detachment_causes, abrupt_motions and abrupt_causes (episodes per
+``criteria`` criterion), failed_conditions (episodes failing each of ``SUCCESS_CONDITIONS``),
 mode_alignment (share of glide-phase steps in the dominant glide mode plus
 push-phase steps outside it; also per phase), glide_mode_by_support (share of steps in the
 dominant glide mode per support state of the right feet, ``support_states``) and mean board
@@ -42,6 +46,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from dhal_jax import criteria
 from dhal_jax.config_utils import ConfigError, OneLineParser, check, replace_checked
 from dhal_jax.envs import robot
 from dhal_jax.envs.termination import CAUSES
@@ -50,7 +55,6 @@ SCENARIOS = ("ceramic", "carpet", "disturbance", "slope", "step", "uneven")
 DEFAULT_COMMAND = (1.0, 0.0)
 SUCCESS_DISTANCE = 5.0      # m (paper: "more than 5 meters")
 MIN_HOLD_STEPS = 5          # a board state counts once held this many control steps (0.1 s)
-FL = robot.LEGS.index("FL")
 RIGHT_FEET = [robot.LEGS.index("FR"), robot.LEGS.index("RR")]
 #: Names of the last axis of a rollout's ``failure_causes`` (``rollout.FAILURE_METRICS``).
 FALL_CAUSES = CAUSES + ("non_finite",)
@@ -143,6 +147,10 @@ def board_cycles(on_board: np.ndarray, min_hold: int = MIN_HOLD_STEPS) -> int:
     return max(len(_held_states(labels, min_hold)) - 1, 0) // 2
 
 
+#: The paper's success conditions, each failed by some episodes (``failed_conditions``).
+SUCCESS_CONDITIONS = ("board_cycle", "distance", "fall", "detachment", "abrupt_motion")
+
+
 def episode_metrics(initial: dict, rec: dict) -> dict:
     """Per-episode arrays (N,) of a rollout's records (``dhal_jax.rollout``, shapes (N, T, ...))."""
     alive = alive_mask(rec["done"])
@@ -153,12 +161,23 @@ def episode_metrics(initial: dict, rec: dict) -> dict:
     first_done = np.argmax(rec["done"] > 0.5, axis=1)
     ended = (rec["done"] > 0.5).any(axis=1)
     failed = ended & (rec["truncation"][np.arange(n), first_done] < 0.5)
-    detached = np.any(alive & (rec["foot_board_contact"][..., FL] < 0.5), axis=1)
     cycles = np.array([board_cycles(rec["foot_board_contact"][i][alive[i]]) for i in range(n)])
-    success = (cycles >= 1) & (distance > SUCCESS_DISTANCE) & ~failed & ~detached
+    tripped = criteria.failures(rec, alive)
+    detached = np.any([tripped[c] for c in criteria.DETACHMENT], axis=0)
+    abrupt = np.any([tripped[c] for c in criteria.ABRUPT], axis=0)
+    conditions = {"board_cycle": cycles < 1, "distance": distance <= SUCCESS_DISTANCE, "fall": failed,
+                  "detachment": detached, "abrupt_motion": abrupt}
+    success = ~np.any(list(conditions.values()), axis=0)
     causes = (rec["failure_causes"][np.arange(n), first_done] > 0.5) & failed[:, None]
     return {"success": success, "distance": distance, "failed": failed, "detached": detached,
-            "cycles": cycles, "alive_steps": alive.sum(axis=1), "fall_causes": causes}
+            "abrupt": abrupt, "cycles": cycles, "alive_steps": alive.sum(axis=1), "fall_causes": causes,
+            "criteria": np.stack([tripped[c] for c in criteria.CRITERIA], axis=-1),
+            "failed_conditions": np.stack([conditions[c] for c in SUCCESS_CONDITIONS], axis=-1)}
+
+
+def _counts(names, ep: dict) -> dict:
+    """Episodes failing each criterion of ``names`` (a part of ``criteria.CRITERIA``)."""
+    return {c: int(ep["criteria"][:, criteria.CRITERIA.index(c)].sum()) for c in names}
 
 
 def _ratio(num, den) -> float | None:
@@ -199,6 +218,10 @@ def summarize(initial: dict, rec: dict) -> dict:
         "falls": int(ep["failed"].sum()),
         "fall_causes": {c: int(n) for c, n in zip(FALL_CAUSES, ep["fall_causes"].sum(axis=0))},
         "detachments": int(ep["detached"].sum()),
+        "detachment_causes": _counts(criteria.DETACHMENT, ep),
+        "abrupt_motions": int(ep["abrupt"].sum()),
+        "abrupt_causes": _counts(criteria.ABRUPT, ep),
+        "failed_conditions": {c: int(n) for c, n in zip(SUCCESS_CONDITIONS, ep["failed_conditions"].sum(axis=0))},
         "mean_board_cycles": float(ep["cycles"].mean()),
         "mode_alignment": _ratio(glide_hits + push_hits, glide.sum() + push.sum()),
         "mode_alignment_glide": _ratio(glide_hits, glide.sum()),

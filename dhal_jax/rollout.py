@@ -16,7 +16,8 @@ from state ``t`` to ``t + 1``:
   ``REWARD_TERMS`` order), ``done``, ``truncation``, ``failure_causes`` (0/1 in
   ``FAILURE_METRICS`` order), ``phase`` and the glide/push
   indicators, and the SimFrame-like pose: ``qpos``, ``base_pos``, ``base_quat``,
-  ``base_linvel_body``, ``deck_pos``, ``deck_quat``, ``q``, ``qd``, ``tau``, contacts
+  ``base_linvel_body``, ``base_linvel`` (world frame), ``base_angvel`` (body frame, the
+  gyro), ``deck_pos``, ``deck_quat``, ``q``, ``qd``, ``tau``, contacts
   ``foot_board_contact``, ``foot_ground_contact``, ``wheel_contact``;
 - ``time``: (t + 1) x control_dt.
 
@@ -103,6 +104,7 @@ def _record(state, nxt, action, info, extras, t, dt) -> dict:
         "qpos": nxt.pipeline_state.qpos,
         "base_pos": sim.base_pos, "base_quat": sim.base_quat,
         "base_linvel_body": jax.vmap(quat_rotate_inverse)(sim.base_quat, sim.base_linvel),
+        "base_linvel": sim.base_linvel, "base_angvel": sim.base_angvel,
         "deck_pos": sim.deck_pos, "deck_quat": sim.deck_quat,
         "q": sim.q, "qd": sim.qd, "tau": sim.tau,
         "command": state.info["command"],

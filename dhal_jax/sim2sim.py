@@ -184,6 +184,9 @@ def run_episode(world: CWorld, params, learner_config, key, num_steps: int) -> d
         rows.append({
             "time": (t + 1) * cfg.control_dt, "base_pos": sim.base_pos,
             "base_linvel_body": _rotate_inverse(sim.base_quat, sim.base_linvel),
+            "base_linvel": sim.base_linvel, "base_angvel": sim.base_angvel,
+            "deck_pos": sim.deck_pos, "deck_quat": sim.deck_quat,
+            "wheel_contact": np.asarray(contacts.wheels),
             "command": np.asarray(command), "glide_indicator": float(phase.glide),
             "push_indicator": float(phase.push), "mode": int(info["mode"]),
             "mode_probs": np.asarray(info["mode_probs"]),

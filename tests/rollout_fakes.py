@@ -71,3 +71,39 @@ def save_fake_checkpoint(run_dir, params, learner_config):
     save_checkpoint(ckpt, ts, cfg, 1)
     ckpt.close()
     return run_dir
+
+
+def ideal_episode(length=200, distance=6.0, dt=0.05):
+    """``(initial, records)`` of one ideal eval episode (leading axes (1, T)): glide, push,
+    glide, push (50 steps each), travelling ``distance`` straight ahead on a level board with
+    every wheel down, the trunk above the deck's centre at a steady speed."""
+    from dhal_jax.criteria import DECK_CENTRE
+
+    t = np.arange(length)
+    push = (t // 50) % 2 == 1
+    board = np.ones((length, 4), np.float32)
+    board[push, 0] = 0.0          # FR
+    board[push, 2] = 0.0          # RR
+    pos = np.zeros((length, 3), np.float32)
+    pos[:, 0] = np.linspace(0, distance, length + 1)[1:]
+    pos[:, 2] = 0.32
+    command = np.tile([1.0, 0.0, 0.0], (length, 1)).astype(np.float32)
+    vel = command.copy()
+    vel[push, 0] += 0.3
+    done = np.zeros(length, np.float32)
+    done[-1] = 1.0
+    ground = 1.0 - board
+    ground[:, [1, 3]] = 0.0
+    ground[push & (t % 50 < 10)] = 0.0      # the first 10 steps of a push: right feet in the air
+    rec = {"done": done, "truncation": done.copy(), "failure_causes": np.zeros((length, 4), np.float32),
+           "base_pos": pos, "foot_board_contact": board,
+           "foot_ground_contact": ground,
+           "glide_indicator": (~push).astype(np.float32), "push_indicator": push.astype(np.float32),
+           "base_linvel_body": vel, "command": command, "mode": np.where(push, 0, 2),
+           "mode_probs": np.full((length, 3), 1 / 3, np.float32), "time": (t + 1) * dt,
+           "base_linvel": np.tile([distance / (length * dt), 0.0, 0.0], (length, 1)).astype(np.float32),
+           "base_angvel": np.zeros((length, 3), np.float32),
+           "deck_pos": (pos - DECK_CENTRE - [0.0, 0.0, 0.19]).astype(np.float32),
+           "deck_quat": np.tile([1.0, 0.0, 0.0, 0.0], (length, 1)).astype(np.float32),
+           "wheel_contact": np.ones((length, 4), np.float32)}
+    return {"base_pos": np.zeros((1, 3), np.float32)}, {k: v[None] for k, v in rec.items()}

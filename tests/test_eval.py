@@ -7,46 +7,21 @@ import jax
 import numpy as np
 import pytest
 
+from dhal_jax import criteria
 from dhal_jax import eval as ev
 from dhal_jax import sim2sim
 from dhal_jax.envs.config import EnvConfig
 from dhal_jax.envs.randomization import nominal_dr
 from dhal_jax.rollout import cached_env, run_episodes, run_rollout
-from rollout_fakes import fresh_params, save_fake_checkpoint, small_learner_config
+from rollout_fakes import fresh_params, ideal_episode, save_fake_checkpoint, small_learner_config
 
 KEYS = {"success_rate", "episodes", "mean_distance", "glide_feet_on_board_frac",
         "push_vel_tracking_error", "falls", "mode_alignment"}
 SECONDS = 1.0
 
 
-def _records(length=200, distance=6.0, dt=0.05):
-    """One ideal episode: glide, push, glide, push (50 steps each), travelling ``distance``."""
-    t = np.arange(length)
-    push = (t // 50) % 2 == 1
-    board = np.ones((length, 4), np.float32)
-    board[push, 0] = 0.0          # FR
-    board[push, 2] = 0.0          # RR
-    pos = np.zeros((length, 3), np.float32)
-    pos[:, 0] = np.linspace(0, distance, length + 1)[1:]
-    command = np.tile([1.0, 0.0, 0.0], (length, 1)).astype(np.float32)
-    vel = command.copy()
-    vel[push, 0] += 0.3
-    done = np.zeros(length, np.float32)
-    done[-1] = 1.0
-    ground = 1.0 - board
-    ground[:, [1, 3]] = 0.0
-    ground[push & (t % 50 < 10)] = 0.0      # the first 10 steps of a push: right feet in the air
-    rec = {"done": done, "truncation": done.copy(), "failure_causes": np.zeros((length, 4), np.float32),
-           "base_pos": pos, "foot_board_contact": board,
-           "foot_ground_contact": ground,
-           "glide_indicator": (~push).astype(np.float32), "push_indicator": push.astype(np.float32),
-           "base_linvel_body": vel, "command": command, "mode": np.where(push, 0, 2),
-           "mode_probs": np.full((length, 3), 1 / 3, np.float32), "time": (t + 1) * dt}
-    return {"base_pos": np.zeros((1, 3), np.float32)}, {k: v[None] for k, v in rec.items()}
-
-
 def test_ideal_episode_succeeds():
-    initial, rec = _records()
+    initial, rec = ideal_episode()
     s = ev.summarize(initial, rec)
     assert s["success_rate"] == 1.0 and s["falls"] == 0 and s["episodes"] == 1
     assert s["fall_causes"] == dict.fromkeys(ev.FALL_CAUSES, 0)
@@ -57,33 +32,50 @@ def test_ideal_episode_succeeds():
     assert s["push_foot_off_board_frac"] == 1.0
     assert s["mode_alignment"] == 1.0 and s["dominant_glide_mode"] == 2
     assert s["glide_mode_by_support"] == {"deck": 1.0, "ground": 0.0, "air": 0.0}
+    assert s["detachments"] == 0 and s["abrupt_motions"] == 0
+    assert s["detachment_causes"] == dict.fromkeys(criteria.DETACHMENT, 0)
+    assert s["abrupt_causes"] == dict.fromkeys(criteria.ABRUPT, 0)
+    assert s["failed_conditions"] == dict.fromkeys(ev.SUCCESS_CONDITIONS, 0)
+
+
+def _failed(initial, rec) -> set:
+    """The success conditions that the one episode of ``rec`` fails."""
+    return {c for c, n in ev.summarize(initial, rec)["failed_conditions"].items() if n}
 
 
 def test_each_success_condition_is_required():
-    initial, rec = _records(distance=4.0)
+    initial, rec = ideal_episode(distance=4.0)
     assert ev.summarize(initial, rec)["success_rate"] == 0.0          # < 5 m
-    initial, rec = _records()
+    assert _failed(initial, rec) == {"distance"}
+    initial, rec = ideal_episode()
     rec["foot_board_contact"][0, :, [0, 2]] = 1.0                      # never leaves the board
     assert ev.episode_metrics(initial, rec)["cycles"][0] == 0
     assert ev.summarize(initial, rec)["push_foot_off_board_frac"] == 0.0
     assert ev.summarize(initial, rec)["success_rate"] == 0.0
-    initial, rec = _records()
-    rec["foot_board_contact"][0, 120, 1] = 0.0                         # FL off its marker
-    assert ev.summarize(initial, rec)["detachments"] == 1
-    assert ev.summarize(initial, rec)["success_rate"] == 0.0
-    initial, rec = _records()
+    assert _failed(initial, rec) == {"board_cycle"}
+    initial, rec = ideal_episode()
+    rec["deck_quat"][0, 120] = [np.cos(0.4), np.sin(0.4), 0.0, 0.0]    # deck rolled 0.8 rad
+    s = ev.summarize(initial, rec)
+    assert s["detachments"] == 1 and s["success_rate"] == 0.0 and _failed(initial, rec) == {"detachment"}
+    assert s["detachment_causes"] == {**dict.fromkeys(criteria.DETACHMENT, 0), "board_tipped": 1}
+    initial, rec = ideal_episode()
+    rec["base_angvel"][0, 120] = [20.0, 0.0, 0.0]                      # a violent jerk
+    s = ev.summarize(initial, rec)
+    assert s["abrupt_motions"] == 1 and s["success_rate"] == 0.0 and _failed(initial, rec) == {"abrupt_motion"}
+    assert s["abrupt_causes"] == {"angvel_spike": 1, "accel_spike": 0}
+    initial, rec = ideal_episode()
     rec["done"][0, 180] = 1.0                                          # failure before timeout
     rec["failure_causes"][0, 180, ev.FALL_CAUSES.index("yaw_diff")] = 1.0
     rec["failure_causes"][0, 199, ev.FALL_CAUSES.index("trunk_tilt")] = 1.0   # a later episode's
     rec["base_pos"][0, 180:] = 0.0                                     # reset pose after it
     s = ev.summarize(initial, rec)
-    assert s["falls"] == 1 and s["success_rate"] == 0.0
+    assert s["falls"] == 1 and s["success_rate"] == 0.0 and _failed(initial, rec) == {"fall"}
     assert s["fall_causes"] == {"trunk_tilt": 0, "board_tilt": 0, "yaw_diff": 1, "non_finite": 0}
     np.testing.assert_allclose(s["mean_distance"], 6.0 * 180 / 200, rtol=1e-5)
 
 
 def test_mode_alignment_counts_push_steps_in_the_glide_mode_as_wrong():
-    initial, rec = _records()
+    initial, rec = ideal_episode()
     rec["mode"][0] = 2                                                  # one mode everywhere
     s = ev.summarize(initial, rec)
     assert s["mode_alignment_glide"] == 1.0 and s["mode_alignment_push"] == 0.0
@@ -272,6 +264,16 @@ def test_eval_table_rows_and_bad_input(tmp_path, capsys):
     assert len(lines) == 4 and lines[0].count("|") == len(eval_table.COLUMNS) + 5
     assert lines[2].startswith("| ceramic | 100 % | 50 % | 25 % | 6.25 | - |")
     assert lines[3].startswith("| slope | 80 % | 0 % | - |")
+    header, ceramic = lines[0].split(" | "), lines[2].split(" | ")
+    assert ceramic[header.index("detached (tipped / wheels off / lifted / trunk far / off board)")] == "-"
+    new = {**summary, "detachments": 2, "detachment_causes": {**dict.fromkeys(criteria.DETACHMENT, 0),
+                                                              "board_tipped": 2, "off_board": 1},
+           "abrupt_motions": 0, "abrupt_causes": dict.fromkeys(criteria.ABRUPT, 0)}
+    t4.write_text(json.dumps({"step": new}))
+    assert eval_table.main([str(t4)]) == 0
+    header, step = (line.split(" | ") for line in capsys.readouterr().out.splitlines()[::2])
+    assert step[header.index("detached (tipped / wheels off / lifted / trunk far / off board)")] == "2 (2 / 0 / 0 / 0 / 1)"
+    assert step[header.index("abrupt motion (ang. vel. / accel.)")] == "0 (0 / 0)"
     (tmp_path / "bad.json").write_text("[1, 2]")
     assert eval_table.main([str(tmp_path / "bad.json")]) == 2
     assert capsys.readouterr().err.startswith("error: ") and eval_table.main([str(tmp_path / "x.json")]) == 2

@@ -3,15 +3,18 @@
 A broken model, a broken loader or a checkpoint that does not fit the current env cannot
 land: the policy starts in the push pose (right feet on the ground, FL and RL on the deck) in
 the push half of the cycle, and must have at least three feet on the deck through the
-second half of the following glide phase, without falling or losing the FL attachment.
+second half of the following glide phase, without falling or losing the FL attachment, and
+without tripping the eval's detachment and abrupt-motion criteria.
 """
 
 import jax
 import numpy as np
 import pytest
 
+from dhal_jax import criteria
 from dhal_jax import eval as ev
 from dhal_jax.config_utils import replace_checked
+from dhal_jax.envs import robot
 from dhal_jax.rollout import cached_env, run_rollout
 
 SECONDS = 4.0        # push phase until 5T/12 = 1.67 s (T = 4 s), then glide
@@ -45,4 +48,11 @@ def test_shipped_policy_mounts_the_board(shipped_rollout):
     assert np.mean(feet_on[late_glide] >= 3) >= 0.8
     failed = (rec["done"] > 0.5) & (rec["truncation"] < 0.5)
     assert not np.any(failed), "no fall within the episode"
-    assert np.all(rec["foot_board_contact"][..., ev.FL] > 0.5), "FL stays on its deck marker"
+    assert np.all(rec["foot_board_contact"][..., robot.LEGS.index("FL")] > 0.5), "FL stays on its deck marker"
+
+
+def test_shipped_policy_rides_without_detachment_or_abrupt_motion(shipped_rollout):
+    """The eval's criteria (thresholds set from this policy's rides) stay quiet on its mounts."""
+    _, _, rec = shipped_rollout
+    tripped = criteria.failures(rec, ev.alive_mask(rec["done"]))
+    assert not any(v.any() for v in tripped.values()), {k: v.tolist() for k, v in tripped.items()}

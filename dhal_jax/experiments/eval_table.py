@@ -4,7 +4,9 @@
 
 One row per scenario of the first file: the paper's real-robot success rate (Table III,
 "Ours"), success at the first file's cycle period and, when given, at the second's, then the
-first file's metrics (``dhal_jax.eval.summarize``). Bad input prints one ``error: ...`` line
+first file's metrics (``dhal_jax.eval.summarize``), among them the episodes failed by each
+detachment and abrupt-motion criterion (``dhal_jax.criteria``; "-" in files written before
+the eval had them). Bad input prints one ``error: ...`` line
 and exits with status 2.
 """
 
@@ -13,10 +15,20 @@ import sys
 from pathlib import Path
 
 from dhal_jax.config_utils import ConfigError, OneLineParser, check
+from dhal_jax.criteria import ABRUPT, DETACHMENT
 from dhal_jax.eval import SCENARIOS, print_error
 
 #: Table III, "Ours" (real robot, success rate).
 PAPER_SUCCESS = dict(zip(SCENARIOS, (1.0, 1.0, 1.0, 0.8, 1.0, 0.6)))
+
+#: Short names of the ``dhal_jax.criteria`` criteria in the headers.
+CRITERION_LABELS = {"board_tipped": "tipped", "wheels_off": "wheels off", "board_lifted": "lifted",
+                    "trunk_far": "trunk far", "off_board": "off board", "angvel_spike": "ang. vel.",
+                    "accel_spike": "accel."}
+#: Columns of failed episodes (summary key: per-criterion key, criteria), printed as
+#: ``total (n / n / ...)``: the criteria overlap, so the total is no sum.
+PER_CRITERION = {"detachments": ("detachment_causes", DETACHMENT),
+                 "abrupt_motions": ("abrupt_causes", ABRUPT)}
 
 #: (header, summary key, format) of the metric columns.
 COLUMNS = (
@@ -25,6 +37,8 @@ COLUMNS = (
     ("push steps, a right foot off the deck", "push_foot_off_board_frac", "{:.0%}"),
     ("glide steps >= 3 feet on deck", "glide_feet_on_board_frac", "{:.1%}"),
     ("falls", "falls", "{}"),
+    (f"detached ({' / '.join(CRITERION_LABELS[c] for c in DETACHMENT)})", "detachments", "{}"),
+    (f"abrupt motion ({' / '.join(CRITERION_LABELS[c] for c in ABRUPT)})", "abrupt_motions", "{}"),
     ("board cycles", "mean_board_cycles", "{:.2f}"),
     ("glide steps in glide mode", "mode_alignment_glide", "{:.1%}"),
     ("push steps outside it", "mode_alignment_push", "{:.1%}"),
@@ -50,6 +64,17 @@ def _cell(fmt: str, value) -> str:
     return "-" if value is None else fmt.format(value).replace("%", " %")
 
 
+def _metric(summary: dict, key: str, fmt: str) -> str:
+    """One metric cell; a ``PER_CRITERION`` total with its counts per criterion ("-" in a
+    file without them: its ``detachments`` were the FL foot's, which never left the deck)."""
+    if key not in PER_CRITERION:
+        return _cell(fmt, summary.get(key))
+    causes, names = PER_CRITERION[key]
+    if causes not in summary:
+        return "-"
+    return f"{_cell(fmt, summary.get(key))} ({' / '.join(_cell(fmt, summary[causes].get(c)) for c in names)})"
+
+
 def markdown_table(results: dict, other: dict | None = None, labels=("T=4 s", "T=2.5 s")) -> str:
     """The table as markdown lines (scenarios in ``SCENARIOS`` order); ``labels`` name the
     cycle periods of ``results`` and ``other`` in the success headers."""
@@ -62,7 +87,7 @@ def markdown_table(results: dict, other: dict | None = None, labels=("T=4 s", "T
         row = [scenario, _cell("{:.0%}", PAPER_SUCCESS[scenario]), _cell("{:.0%}", r["success_rate"])]
         if other is not None:
             row.append(_cell("{:.0%}", other.get(scenario, {}).get("success_rate")))
-        row += [_cell(fmt, r.get(key)) for _, key, fmt in COLUMNS]
+        row += [_metric(r, key, fmt) for _, key, fmt in COLUMNS]
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 
