@@ -14,8 +14,10 @@ test on an episode's live steps (``failures``):
     off_board      no free foot (FR, RR, RL) on the deck for longer than ``off_board_s``: the
                    robot stands beside the board, held by the pinned foot alone
 
-Abrupt motion, on the trunk (the paper's real-robot trials stop on "massive torque"; the
-simulated torques are clipped to the effort limits, so the trunk's motion is what shows it):
+Abrupt motion, on the trunk: the paper gives no number (it names the single-critic policy's
+"aggressive and erratic movements", Sec. V, and counts joint protection tripped by massive
+torque as complete failure, Table III; the simulated torques are clipped to the effort
+limits, so the trunk's motion is what shows it):
 
     angvel_spike   |angular velocity| (body frame, the gyro) above ``max_trunk_angvel``
     accel_spike    |linear acceleration| (world frame, the velocity's change over one control
@@ -38,7 +40,7 @@ from dhal_jax.envs.math import euler_from_quat, quat_rotate_inverse
 
 DETACHMENT = ("board_tipped", "wheels_off", "board_lifted", "trunk_far", "off_board")
 ABRUPT = ("angvel_spike", "accel_spike")
-#: Every criterion, in the order of ``episode_failures``'s last axis.
+#: Every criterion, in the order of ``eval.episode_metrics``'s ``criteria`` columns.
 CRITERIA = DETACHMENT + ABRUPT
 #: The deck's centre in its own frame: the middle of the four foot markers.
 DECK_CENTRE = robot.TARGET_OFFSETS.mean(axis=0)
@@ -49,7 +51,8 @@ class Criteria:
     """Thresholds of the criteria (module docstring). "Rides": the shipped policy's episodes
     without a fall, 16 x 20 s in each of ceramic, disturbance, slope, step and uneven."""
 
-    # rides reach 0.51 rad (a disturbance kick) and 0.45 (the slope); the termination is at 1.2
+    # rides reach 0.51 rad (a disturbance kick), 0.45 (the slope), 0.8 only when stuck beside
+    # the board at the step; the termination is at 1.2
     max_deck_tilt: float = 0.7
     # rides: at most 0.2 s with fewer than 2 wheels down (the 1.5 cm step and 3 cm bumps included)
     min_wheels_down: int = 2

@@ -127,3 +127,25 @@ def test_criteria_config_is_checked():
         cr.Criteria(max_trunk_angvel=0.0)
     with pytest.raises(ev.ConfigError, match="min_wheels_down"):
         cr.Criteria(min_wheels_down=5)
+
+
+def test_criteria_stats_report(capsys):
+    """criteria_stats splits rides from falls; bad input is one line."""
+    from dhal_jax.experiments import criteria_stats as cs
+    initial, ride = _episode()
+    _, fall = _episode()
+    fall["done"][0, 300] = 1.0                                        # fails at 6 s
+    fall["wheel_contact"][0, 280:300] = 0.0                           # its last 0.4 s: no wheel down
+    fall["base_angvel"][0, 100] = [0.0, 12.0, 0.0]                    # before its last 0.5 s
+    rec = {k: np.concatenate([ride[k], fall[k]]) for k in ride}
+    out = cs.scenario_stats({"base_pos": np.zeros((2, 3))}, rec)
+    assert out["episodes"] == 2 and out["falls"] == 1
+    angvel = out["signals"]["trunk_angvel"]
+    assert angvel["rides"]["max"] == 0.0 and angvel["falls_before_window"]["max"] == 12.0
+    assert angvel["rides_episode_max"] == [0.0]
+    runs = out["longest_runs_s"]["no_wheel"]
+    assert runs == {"rides": 0.0, "falls_before_window": 0.0, "fall_window": 0.4}
+    assert out["criteria_failures"] == {**dict.fromkeys(cr.CRITERIA, 0), "board_lifted": 1}
+    assert cs.main(["--scenario", "moon"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: unknown scenario 'moon'") and err.count("\n") == 1
