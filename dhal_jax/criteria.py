@@ -102,12 +102,11 @@ def signals(rec: dict) -> dict:
 
 def longest_run(mask: np.ndarray) -> np.ndarray:
     """Longest run of consecutive True steps per episode; (N, T) bool -> (N,) int."""
-    runs = np.zeros(mask.shape, np.int32)
-    run = np.zeros(mask.shape[0], np.int32)
+    run = best = np.zeros(mask.shape[0], np.int32)
     for t in range(mask.shape[1]):
         run = np.where(mask[:, t], run + 1, 0)
-        runs[:, t] = run
-    return runs.max(axis=1) if mask.shape[1] else run
+        best = np.maximum(best, run)
+    return best
 
 
 def longer_than(seconds: float, dt: float) -> int:

@@ -6,8 +6,7 @@ One row per scenario of the first file: the paper's real-robot success rate (Tab
 "Ours"), success at the first file's cycle period and, when given, at the second's, then the
 first file's metrics (``dhal_jax.eval.summarize``), among them the episodes failed by each
 detachment and abrupt-motion criterion (``dhal_jax.criteria``; "-" in files written before
-the eval had them). Bad input prints one ``error: ...`` line
-and exits with status 2.
+the eval had them). Bad input prints one ``error: ...`` line and exits with status 2.
 """
 
 import json
