@@ -1,185 +1,189 @@
-"""Export the deployable DHAL controller to a standalone ``.npz`` with a numpy forward pass.
+"""Export the deployable DHAL controller to ONNX (paper Sec. IV, Fig. 3c).
 
-Deployment (paper Sec. IV, Fig. 3c) needs only the automaton (mode selector), the per-mode
-encoders (their mean ``mu``) and the actor; the deterministic controller is
+Deployment needs only the automaton (mode selector), the per-mode encoders (their mean
+``mu``) and the actor; the deterministic controller (``learner.act(..., deterministic=True)``) is
 
-    p      = softmax(f_DHA(history))                mode = argmax p
+    p      = softmax(f_DHA(history))                mode = argmax p        (eqs. 4-5)
     z      = mu_mode(history)                       (the selected mode's encoder mean, eq. 6)
     action = mean of the actor's distribution on [z, newest frame]   (Beta mean, a in [-h, h])
 
-and the joint targets are ``robot.DEFAULT_POSE + robot.ACTION_SCALE * action``.
+and the joint targets are ``robot.DEFAULT_POSE + robot.ACTION_SCALE * action`` (PD gains
+``robot.KP``, ``robot.KD``).
 
-The ``.npz`` holds plain float32 arrays named ``<group>/<layer>/<kernel|bias>`` (encoder
-arrays keep the leading mode axis) and ``meta``, a JSON string (sizes, policy type, bound,
-encoder strides, PD gains and action mapping). ``numpy_policy(path)`` rebuilds the controller
-in float64 numpy with no JAX or flax import.
+``policy.onnx`` is converted by jax2onnx from the flax modules the learner runs. Input
+``history``: float32 (B, H, F), the actor's observation window, oldest frame first (frame
+layout ``envs.observations.FRAME_LAYOUT``). Outputs: ``action`` float32 (B, A), ``mode``
+int32 (B,) (0-based: mode 1 of the paper is 0), ``mode_probs`` float32 (B, K). The graph
+computes in float32 whatever the training compute dtype (``learner.compute_dtype``);
+the model's metadata ``dhal_jax`` is a JSON object with the sizes, frame layout, joint
+names, default pose, action scale, PD gains and control period. Every export is run in
+onnxruntime against the JAX policy on random histories before the file is written.
 
-CLI: ``python -m dhal_jax.export [--checkpoint RUN] --out policy.npz`` (default: the shipped policy).
+CLI: ``python -m dhal_jax.export [--checkpoint RUN] [--out policy.onnx]`` (default: the
+shipped policy); it needs the ``export`` extra (``pip install 'dhal_jax[export]'``).
 """
 
+import dataclasses
 import json
-import re
+import logging
 import sys
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
-from dhal_jax.config_utils import OneLineParser
+from dhal_jax.config_utils import ConfigError, OneLineParser
 from dhal_jax.envs import robot
+from dhal_jax.envs.observations import FRAME_LAYOUT
 
-FORMAT = "dhal_jax.policy/1"
-GROUPS = ("selector", "encoders", "actor")
-#: Beta shapes are softplus + 1 + 1e-6; samples are kept in [EPS, 1 - EPS] (models/distributions.py).
-SHAPE_OFFSET = 1.0 + 1e-6
-EPS = 1e-6
-
-
-def _flatten(tree: dict, prefix: str = "") -> dict:
-    out = {}
-    for key, value in tree.items():
-        name = f"{prefix}/{key}" if prefix else key
-        if isinstance(value, dict):
-            out.update(_flatten(value, name))
-        else:
-            out[name] = np.asarray(value, np.float32)
-    return out
+FORMAT = "dhal_jax.policy.onnx/1"
+METADATA_KEY = "dhal_jax"
+INPUTS = ("history",)
+OUTPUTS = ("action", "mode", "mode_probs")
+#: The export's own check: largest |ONNX - JAX| action allowed on the random histories.
+CHECK_ATOL = 1e-4
+CHECK_HISTORIES = 64
 
 
-def export_arrays(params, learner_config, env_config=None) -> dict:
-    """``{name: array}`` of the deployable controller (``meta`` as a JSON string array)."""
+def require_export_extra() -> None:
+    """ConfigError (one line) unless jax2onnx and onnxruntime import."""
+    try:
+        import jax2onnx  # noqa: F401
+        import onnxruntime  # noqa: F401
+    except ImportError as err:
+        raise ConfigError(f"ONNX export needs jax2onnx and onnxruntime ({err}); "
+                          "install them with pip install 'dhal_jax[export]'") from None
+
+
+def deployed_policy(params, learner_config):
+    """``history (B, H, F) -> (action, mode, mode_probs)``: the deterministic controller of
+    ``learner.act`` in float32 (module docstring)."""
+    from dhal_jax.models.automaton import greedy_mode
+    from dhal_jax.models.networks import DHALNetwork
+
     if learner_config.actor_input != "dhal":
         raise ValueError(f"only the DHAL actor can be exported (actor_input="
                          f"{learner_config.actor_input!r} reads privileged observations)")
-    network = dict(params.network)
-    arrays = {}
-    for group in GROUPS:
-        arrays.update(_flatten({group: network[group]}))
-    arrays = {k: v for k, v in arrays.items() if not k.startswith("encoders/logvar/")}
+    # float32 graph; the matmul encoder convolution (same parameters as nn.Conv) converts exactly
+    cfg = dataclasses.replace(learner_config, compute_dtype="float32", encoder_conv="matmul")
+    net = DHALNetwork(params.obs_spec, cfg)
+    variables = {"params": jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), params.network)}
+
+    def policy(history):
+        logits = net.apply(variables, history, method=DHALNetwork.mode_logits)
+        onehot = greedy_mode(logits)
+        dist = net.apply(variables, history, None, onehot, method=DHALNetwork.policy)
+        return (dist.env_action(dist.deterministic()), jnp.argmax(logits, axis=-1).astype(jnp.int32),
+                jax.nn.softmax(logits, axis=-1))
+
+    return policy
+
+
+def export_meta(params, learner_config, env_config=None) -> dict:
+    """The JSON metadata of an exported policy (module docstring)."""
     spec = params.obs_spec
     meta = {
-        "format": FORMAT,
+        "format": FORMAT, "inputs": list(INPUTS), "outputs": list(OUTPUTS),
         "num_modes": learner_config.num_modes, "history": spec.history, "frame": spec.frame,
-        "action": spec.action, "latent": learner_config.latent_dim,
+        "frame_layout": [list(item) for item in FRAME_LAYOUT], "action": spec.action,
         "policy": learner_config.policy, "action_bound": learner_config.action_bound,
-        "encoder_strides": list(learner_config.encoder_strides),
+        "trained_compute_dtype": learner_config.compute_dtype, "graph_dtype": "float32",
         "joint_names": list(robot.JOINT_NAMES), "default_pose": robot.DEFAULT_POSE.tolist(),
         "action_scale": robot.ACTION_SCALE, "kp": robot.KP, "kd": robot.KD,
     }
     if env_config is not None and hasattr(env_config, "control_dt"):
         meta.update(control_dt=env_config.control_dt, cycle_period_s=env_config.cycle_period_s)
-    arrays["meta"] = np.array(json.dumps(meta))
-    return arrays
+    return meta
 
 
-def export_policy(path, params, learner_config, env_config=None) -> Path:
-    """Write the controller of ``params`` to ``path`` (.npz, written atomically)."""
+def onnx_model(params, learner_config, env_config=None):
+    """The ``onnx.ModelProto`` of the controller (batch dimension ``B`` left free)."""
+    require_export_extra()
+    logging.getLogger("jax2onnx").setLevel(logging.ERROR)   # plugins for libraries we do not use
+    logging.getLogger("onnx_ir").setLevel(logging.ERROR)
+    from jax.extend.core import jaxpr_as_fun
+    from jax2onnx import to_onnx
+
+    spec = params.obs_spec
+    batch, = jax.export.symbolic_shape("B")
+    history = jax.ShapeDtypeStruct((batch, spec.history, spec.frame), jnp.float32)
+    # Traced to plain JAX primitives first: jax2onnx's flax.linen plugins do not cover the
+    # mode-vmapped encoders, its lax rules do.
+    closed = jax.make_jaxpr(deployed_policy(params, learner_config))(history)
+    model = to_onnx(jaxpr_as_fun(closed), [history], model_name="dhal_policy",
+                    input_names=list(INPUTS), output_names=list(OUTPUTS))
+    entry = model.metadata_props.add()
+    entry.key, entry.value = METADATA_KEY, json.dumps(export_meta(params, learner_config, env_config))
+    return model
+
+
+def _session(model_bytes: bytes):
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.log_severity_level = 3           # errors only
+    return ort.InferenceSession(model_bytes, options, providers=["CPUExecutionProvider"])
+
+
+def check_export(model, params, learner_config, seed: int = 0) -> float:
+    """Largest |ONNX - JAX| action on ``CHECK_HISTORIES`` random histories; ValueError when
+    it exceeds ``CHECK_ATOL`` or a mode differs (outside near-ties)."""
+    spec = params.obs_spec
+    history = np.random.default_rng(seed).normal(size=(CHECK_HISTORIES, spec.history, spec.frame))
+    history = history.astype(np.float32)
+    action, mode, probs = _session(model.SerializeToString()).run(list(OUTPUTS), {"history": history})
+    ref_action, ref_mode, ref_probs = (np.asarray(x) for x in
+                                       jax.jit(deployed_policy(params, learner_config))(history))
+    error = float(np.abs(action - ref_action).max())
+    top2 = np.sort(ref_probs, axis=-1)[:, -2:]
+    clear = top2[:, 1] - top2[:, 0] > 1e-5
+    if not error <= CHECK_ATOL or np.any((mode != ref_mode) & clear):
+        raise ValueError(f"the ONNX graph does not reproduce the policy (action error {error:.2e}, "
+                         f"{int(np.sum(mode != ref_mode))} modes differ)")
+    return error
+
+
+def export_onnx(path, params, learner_config, env_config=None) -> dict:
+    """Write the checked controller of ``params`` to ``path`` (.onnx, atomically); returns
+    ``{"exported": path, "check_action_error": ...}``."""
+    import onnx
+
     from dhal_jax.io.files import atomic_path
 
-    arrays = export_arrays(params, learner_config, env_config)
     path = Path(path)
-    if path.suffix != ".npz":
-        raise ValueError(f"export path must end in .npz, got {path}")
+    if path.suffix != ".onnx":
+        raise ValueError(f"export path must end in .onnx, got {path}")
+    model = onnx_model(params, learner_config, env_config)
+    error = check_export(model, params, learner_config)
     with atomic_path(path) as tmp:
-        np.savez(tmp, **arrays)
-    return path
+        onnx.save(model, str(tmp))
+    return {"exported": str(path), "check_action_error": error}
 
 
-def load_weights(path) -> tuple:
-    """``(weights as float64 arrays, meta dict)`` of an exported ``.npz``."""
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            meta = json.loads(str(data["meta"]))
-            weights = {k: np.asarray(data[k], np.float64) for k in data.files if k != "meta"}
-    except (OSError, KeyError, ValueError) as err:
-        raise ValueError(f"cannot read exported policy {path}: {err}") from None
-    if meta.get("format") != FORMAT:
-        raise ValueError(f"{path} is not a {FORMAT} file (format {meta.get('format')!r})")
-    return weights, meta
+class OnnxPolicy:
+    """An exported ``policy.onnx`` in onnxruntime: ``policy(history)`` with history (H, F) or
+    (B, H, F) returns ``{"action", "mode", "mode_probs"}`` (numpy, same leading dims)."""
 
+    def __init__(self, path):
+        require_export_extra()
+        try:
+            self.session = _session(Path(path).read_bytes())
+        except Exception as err:  # noqa: BLE001 - onnxruntime raises its own exception types
+            raise ValueError(f"cannot read exported policy {path}: {str(err).splitlines()[0]}") from None
+        meta = self.session.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
+        self.meta = json.loads(meta) if meta else {}
+        if self.meta.get("format") != FORMAT:
+            raise ValueError(f"{path} is not a {FORMAT} file (format {self.meta.get('format')!r})")
 
-def _elu(x):
-    return np.where(x > 0, x, np.expm1(np.minimum(x, 0.0)))
-
-
-def _softplus(x):
-    return np.logaddexp(0.0, x)
-
-
-def _layers(weights: dict, prefix: str, kind: str = "Dense") -> list:
-    pattern = re.compile(rf"^{re.escape(prefix)}/{kind}_(\d+)/kernel$")
-    found = sorted(int(m.group(1)) for k in weights if (m := pattern.match(k)))
-    return [f"{prefix}/{kind}_{i}" for i in found]
-
-
-def _dense(weights: dict, name: str, x, mode=None):
-    kernel, bias = weights[f"{name}/kernel"], weights[f"{name}/bias"]
-    if mode is not None:
-        kernel, bias = kernel[mode], bias[mode]
-    return x @ kernel + bias
-
-
-def _mlp(weights: dict, prefix: str, x):
-    """ELU MLP; returns (output, last hidden activation)."""
-    layers = _layers(weights, prefix)
-    hidden = x
-    for name in layers[:-1]:
-        hidden = _elu(_dense(weights, name, hidden))
-    return _dense(weights, layers[-1], hidden), hidden
-
-
-def _conv1d(x, kernel, bias, stride: int):
-    """VALID 1-D convolution over the time axis: x (T, C), kernel (k, C, O) -> (T', O)."""
-    k = kernel.shape[0]
-    length = (x.shape[0] - k) // stride + 1
-    idx = np.arange(length)[:, None] * stride + np.arange(k)[None, :]
-    return np.einsum("lkc,kco->lo", x[idx], kernel) + bias
-
-
-def _encode(weights: dict, meta: dict, history, mode: int):
-    """mu of mode ``mode``'s encoder on one history (H, F) (models/vae.py Encoder)."""
-    x = _elu(_dense(weights, "encoders/Dense_0", history, mode))
-    for name, stride in zip(_layers(weights, "encoders", "Conv"), meta["encoder_strides"]):
-        x = _elu(_conv1d(x, weights[f"{name}/kernel"][mode], weights[f"{name}/bias"][mode], stride))
-    x = _elu(_dense(weights, "encoders/Dense_1", x.reshape(-1), mode))
-    return _dense(weights, "encoders/mu", x, mode)
-
-
-def forward(weights: dict, meta: dict, history) -> dict:
-    """Deterministic controller on one history (H, F): action, mode, mode_probs, latent, hidden.
-
-    ``hidden`` is the actor's last hidden layer (the t-SNE input of paper Fig. 10).
-    """
-    history = np.asarray(history, np.float64)
-    want = (meta["history"], meta["frame"])
-    if history.shape != want:
-        raise ValueError(f"history must have shape {want}, got {history.shape}")
-    logits, _ = _mlp(weights, "selector", history.reshape(-1))
-    probs = np.exp(logits - logits.max())
-    probs /= probs.sum()
-    mode = int(np.argmax(logits))
-    latent = _encode(weights, meta, history, mode)
-    out, hidden = _mlp(weights, "actor/MLP_0", np.concatenate([latent, history[-1]]))
-    bound = meta["action_bound"]
-    if meta["policy"] == "beta":
-        alpha, beta = np.split(out, 2)
-        unit = np.clip((_softplus(alpha) + SHAPE_OFFSET) /
-                       (_softplus(alpha) + _softplus(beta) + 2 * SHAPE_OFFSET), EPS, 1.0 - EPS)
-        action = 2.0 * bound * (unit - 0.5)
-    else:
-        action = np.clip(out, -bound, bound)
-    return {"action": action, "mode": mode, "mode_probs": probs, "latent": latent, "hidden": hidden}
-
-
-def numpy_policy(npz_path):
-    """A callable ``history (H, F) -> (action (A,), mode)`` from an exported ``.npz``."""
-    weights, meta = load_weights(npz_path)
-
-    def policy(history):
-        out = forward(weights, meta, history)
-        return out["action"], out["mode"]
-
-    policy.meta = meta
-    return policy
+    def __call__(self, history) -> dict:
+        history = np.asarray(history, np.float32)
+        want = (self.meta["history"], self.meta["frame"])
+        if history.shape[-2:] != want or history.ndim not in (2, 3):
+            raise ValueError(f"history must have shape {want} or (B, *{want}), got {history.shape}")
+        batch = history[None] if history.ndim == 2 else history
+        out = dict(zip(OUTPUTS, self.session.run(list(OUTPUTS), {"history": batch})))
+        return {k: v[0] for k, v in out.items()} if history.ndim == 2 else out
 
 
 def main(argv=None) -> int:
@@ -187,14 +191,15 @@ def main(argv=None) -> int:
 
     parser = OneLineParser(prog="python -m dhal_jax.export", description=__doc__.split("\n")[0])
     parser.add_argument("--checkpoint", default=None, help="run dir or checkpoint dir (default: the shipped policy)")
-    parser.add_argument("--out", default="policy.npz", help="output .npz (default policy.npz)")
+    parser.add_argument("--out", default="policy.onnx", help="output .onnx (default policy.onnx)")
     try:
         args = parser.parse_args(argv)
+        require_export_extra()
         policy = load_skateboard_policy(args.checkpoint)
-        path = export_policy(args.out, policy.params, policy.learner_config, policy.env_config)
+        result = export_onnx(args.out, policy.params, policy.learner_config, policy.env_config)
     except cli_errors() as err:
         return print_error(err)
-    print(json.dumps({"exported": str(path), "iteration": policy.iteration}))
+    print(json.dumps({**result, "iteration": policy.iteration}))
     return 0
 
 

@@ -1,4 +1,7 @@
-"""The exported numpy controller matches the JAX policy (deterministic mode and Beta mean)."""
+"""The ONNX export of the shipped policy reproduces the JAX policy in onnxruntime."""
+
+import dataclasses
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -6,79 +9,122 @@ import numpy as np
 import pytest
 
 from dhal_jax import export
-from dhal_jax.envs.types import ObsSpec
-from dhal_jax.learner import LearnerConfig, act
+from dhal_jax.eval import load_skateboard_policy, scenario_config
+from dhal_jax.learner import LearnerConfig, act, small_config
+from dhal_jax.rollout import cached_env, run_episodes
 from rollout_fakes import fresh_params, save_fake_checkpoint
 
-SPEC = ObsSpec(history=20, frame=48, critic=16, dynamics=33, contacts=3, action=12)
+#: ONNX (float32 graph) against the shipped bfloat16 policy on a real rollout: the largest
+#: action difference (actions in [-3, 3]; x ACTION_SCALE 0.25 in rad) and the mode agreement.
+BF16_ACTION_ATOL = 0.1
+BF16_MODE_AGREEMENT = 0.98
 
 
-def _sharpened(params):
-    """Fresh parameters with a larger actor output layer, so the Beta means spread over [-h, h]."""
-    net = jax.tree.map(lambda x: x, params.network)
-    last = net["actor"]["MLP_0"]["Dense_3"]
-    net["actor"]["MLP_0"]["Dense_3"] = {"kernel": last["kernel"] * 300.0, "bias": last["bias"]}
-    return params.replace(network=net)
-
-
-@pytest.fixture(scope="module", params=["beta", "gaussian"])
-def exported(request, tmp_path_factory):
-    cfg = LearnerConfig(policy=request.param)
-    params = _sharpened(fresh_params(SPEC, cfg, seed=3))
-    path = export.export_policy(tmp_path_factory.mktemp("export") / "policy.npz", params, cfg)
-    return cfg, params, path
-
-
-def test_numpy_policy_matches_jax(exported):
-    cfg, params, path = exported
-    histories = jax.random.normal(jax.random.PRNGKey(0), (24, SPEC.history, SPEC.frame)) * 2.0
-    obs = {"actor": histories, "critic": jnp.zeros((24, SPEC.critic))}
+def _jax_policy(params, cfg, history):
+    obs = {"actor": jnp.asarray(history), "critic": jnp.zeros((len(history), params.obs_spec.critic))}
     action, info = jax.jit(lambda o: act(params, o, jax.random.PRNGKey(1), cfg, deterministic=True))(obs)
-    policy = export.numpy_policy(path)
-    weights, meta = export.load_weights(path)
-    modes = []
-    for i in range(len(histories)):
-        a, mode = policy(np.asarray(histories[i]))
-        modes.append(mode)
-        assert mode == int(info["mode"][i])
-        np.testing.assert_allclose(a, np.asarray(action[i]), atol=1e-5)
-        out = export.forward(weights, meta, np.asarray(histories[i]))
-        np.testing.assert_allclose(out["mode_probs"], np.asarray(info["mode_probs"][i]), atol=1e-5)
-        np.testing.assert_allclose(out["latent"], np.asarray(info["latent"][i]), atol=1e-4)
-    assert np.ptp(np.asarray(action)) > 0.5          # the comparison is not between near-zeros
-    assert len(set(modes)) > 1                        # several modes were exercised
+    return np.asarray(action), np.asarray(info["mode"]), np.asarray(info["mode_probs"])
 
 
-def test_export_holds_only_the_deployable_controller(exported):
-    _, _, path = exported
-    weights, meta = export.load_weights(path)
-    assert {k.split("/")[0] for k in weights} == {"selector", "encoders", "actor"}
-    assert not any("logvar" in k for k in weights)
-    assert meta["num_modes"] == 3 and meta["history"] == 20 and meta["encoder_strides"] == [2, 2]
+@pytest.fixture(scope="module")
+def shipped(tmp_path_factory):
+    """The shipped policy, its export and the histories of a short rollout (the same rollout
+    as tests/test_mode_fit.py: one compile)."""
+    policy = load_skateboard_policy()
+    path = tmp_path_factory.mktemp("export") / "policy.onnx"
+    result = export.export_onnx(path, policy.params, policy.learner_config, policy.env_config)
+    cfg = scenario_config(policy.env_config, "ceramic", 2.0)
+    _, rec = run_episodes(cached_env("skateboard", cfg), policy.params, policy.learner_config,
+                          jax.random.PRNGKey(0), 2, cfg.episode_steps, record_history=True)
+    return policy, path, result, rec
 
 
-def test_bad_inputs_are_clear_errors(exported, tmp_path):
-    _, params, path = exported
-    policy = export.numpy_policy(path)
+def test_onnx_matches_the_float32_policy_on_a_rollout(shipped):
+    policy, path, result, rec = shipped
+    assert result["exported"] == str(path) and result["check_action_error"] <= export.CHECK_ATOL
+    history = rec["history"].reshape((-1,) + rec["history"].shape[2:])
+    out = export.OnnxPolicy(path)(history)
+    cfg32 = dataclasses.replace(policy.learner_config, compute_dtype="float32")
+    action, mode, probs = _jax_policy(policy.params, cfg32, history)
+    np.testing.assert_allclose(out["action"], action, atol=2e-5)
+    np.testing.assert_array_equal(out["mode"], mode)
+    np.testing.assert_allclose(out["mode_probs"], probs, atol=1e-5)
+    assert out["mode"].dtype == np.int32 and out["action"].dtype == np.float32
+    assert len(np.unique(mode)) > 1 and np.ptp(action) > 1.0   # several modes, actions spread
+    single = export.OnnxPolicy(path)(history[7])                  # one (H, F) history
+    np.testing.assert_allclose(single["action"], out["action"][7], atol=1e-6)
+    assert single["mode"] == out["mode"][7]
+
+
+def test_onnx_against_the_bfloat16_policy(shipped):
+    policy, path, _, rec = shipped
+    assert policy.learner_config.compute_dtype == "bfloat16"
+    history = rec["history"].reshape((-1,) + rec["history"].shape[2:])
+    out = export.OnnxPolicy(path)(history)
+    action, mode, _ = _jax_policy(policy.params, policy.learner_config, history)
+    assert np.abs(out["action"] - action).max() < BF16_ACTION_ATOL
+    assert np.mean(out["mode"] == mode) >= BF16_MODE_AGREEMENT
+    # the rollout itself ran the bfloat16 policy
+    np.testing.assert_array_equal(rec["mode"].reshape(-1), mode)
+
+
+def test_metadata_describes_the_controller(shipped):
+    _, path, _, _ = shipped
+    meta = export.OnnxPolicy(path).meta
+    assert meta["format"] == export.FORMAT and meta["outputs"] == ["action", "mode", "mode_probs"]
+    assert (meta["num_modes"], meta["history"], meta["frame"], meta["action"]) == (3, 20, 48, 12)
+    assert sum(size for _, size in meta["frame_layout"]) == meta["frame"]
+    assert meta["trained_compute_dtype"] == "bfloat16" and meta["graph_dtype"] == "float32"
+    assert len(meta["default_pose"]) == len(meta["joint_names"]) == 12 and meta["control_dt"] == 0.02
+
+
+def test_gaussian_policy_exports(tmp_path):
+    from dhal_jax.envs.types import ObsSpec
+
+    spec = ObsSpec(history=20, frame=48, critic=16, dynamics=33, contacts=3, action=12)
+    cfg = small_config(policy="gaussian")
+    params = fresh_params(spec, cfg, seed=3)
+    net = jax.tree.map(lambda x: x, params.network)          # spread the means past the bound
+    last = net["actor"]["MLP_0"]["Dense_1"]
+    net["actor"]["MLP_0"]["Dense_1"] = {"kernel": last["kernel"] * 3000.0, "bias": last["bias"]}
+    params = params.replace(network=net)
+    export.export_onnx(tmp_path / "g.onnx", params, cfg)
+    history = np.random.default_rng(0).normal(size=(32, 20, 48)).astype(np.float32)
+    out = export.OnnxPolicy(tmp_path / "g.onnx")(history)
+    action, mode, _ = _jax_policy(params, cfg, history)
+    np.testing.assert_allclose(out["action"], action, atol=1e-5)
+    np.testing.assert_array_equal(out["mode"], mode)
+    assert np.abs(action).max() == cfg.action_bound               # the clip is in the graph
+
+
+def test_bad_inputs_are_clear_errors(shipped, tmp_path):
+    policy, path, _, _ = shipped
     with pytest.raises(ValueError, match="history must have shape"):
-        policy(np.zeros((10, 48)))
+        export.OnnxPolicy(path)(np.zeros((10, 48)))
     with pytest.raises(ValueError, match="only the DHAL actor"):
-        export.export_arrays(params, LearnerConfig(actor_input="privileged"))
-    junk = tmp_path / "junk.npz"
-    junk.write_bytes(b"not a zip")
+        export.deployed_policy(policy.params, LearnerConfig(actor_input="privileged"))
+    with pytest.raises(ValueError, match="must end in .onnx"):
+        export.export_onnx(tmp_path / "policy.npz", policy.params, policy.learner_config)
+    junk = tmp_path / "junk.onnx"
+    junk.write_bytes(b"not a model")
     with pytest.raises(ValueError, match="cannot read exported policy"):
-        export.load_weights(junk)
+        export.OnnxPolicy(junk)
 
 
-def test_cli_exports_a_checkpoint(exported, tmp_path, capsys):
-    cfg, params, _ = exported
-    run = save_fake_checkpoint(tmp_path / "run", params, cfg)
-    out = tmp_path / "policy.npz"
+def test_cli_exports_a_checkpoint(tmp_path, capsys, monkeypatch):
+    from dhal_jax.envs.types import ObsSpec
+
+    spec = ObsSpec(history=20, frame=48, critic=16, dynamics=33, contacts=3, action=12)
+    cfg = small_config()
+    run = save_fake_checkpoint(tmp_path / "run", fresh_params(spec, cfg), cfg)
+    out = tmp_path / "policy.onnx"
     assert export.main(["--checkpoint", str(run), "--out", str(out)]) == 0
-    assert "exported" in capsys.readouterr().out
-    weights, meta = export.load_weights(out)
-    np.testing.assert_array_equal(weights["selector/Dense_0/kernel"],
-                                  np.asarray(params.network["selector"]["Dense_0"]["kernel"]))
-    assert meta["policy"] == cfg.policy and meta["control_dt"] == 0.02
+    assert '"exported"' in capsys.readouterr().out
+    assert export.OnnxPolicy(out).meta["policy"] == cfg.policy
     assert export.main(["--checkpoint", str(tmp_path / "missing")]) == 2
     assert capsys.readouterr().err.startswith("error: no such run")
+    monkeypatch.setitem(sys.modules, "jax2onnx", None)        # the export extra is not installed
+    assert export.main(["--checkpoint", str(run), "--out", str(tmp_path / "x.onnx")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ONNX export needs jax2onnx and onnxruntime") and err.count("\n") == 1
+    assert "pip install 'dhal_jax[export]'" in err and not (tmp_path / "x.onnx").exists()

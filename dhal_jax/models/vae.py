@@ -52,7 +52,8 @@ class WindowConv(nn.Module):
         kernel = self.param("kernel", nn.initializers.lecun_normal(), (k, c, self.features))
         bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
         n = conv_output_length(x.shape[-2], (k,), (s,))
-        windows = jnp.stack([x[..., t * s:t * s + k, :] for t in range(n)], axis=-3)
+        # concatenate, not jnp.stack: the same XLA ops, and ONNX export has no rule for stack
+        windows = jnp.concatenate([x[..., None, t * s:t * s + k, :] for t in range(n)], axis=-3)
         windows = windows.reshape(windows.shape[:-2] + (k * c,)).astype(self.dtype)
         return windows @ kernel.reshape(k * c, self.features).astype(self.dtype) + bias.astype(self.dtype)
 
