@@ -1,4 +1,4 @@
-"""Figures (Fig. 6, 9, 10, training curves), t-SNE and the headless mp4 renderer."""
+"""Figures (Fig. 6, 9, 10, the latent map, training curves), t-SNE and the headless mp4 renderer."""
 
 import json
 
@@ -31,22 +31,17 @@ def test_rollout_figures(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fig6.png", "fig9.png"]
 
 
-def test_perplexity_calibration():
-    x = np.random.default_rng(0).normal(size=(120, 5)) * 4.0
-    sq = (x * x).sum(1)
-    p = plots._conditional_p(np.maximum(sq[:, None] + sq[None] - 2 * x @ x.T, 0), 15.0)
-    entropy = -np.sum(np.where(p > 0, p * np.log(np.maximum(p, 1e-300)), 0.0), axis=1)
-    np.testing.assert_allclose(np.exp(entropy), 15.0, rtol=1e-3)
-    np.testing.assert_allclose(p.sum(1), 1.0, rtol=1e-9)
-    assert np.all(np.diag(p) == 0)
+def _clusters(n_per=50, dim=32, seed=0):
+    rng = np.random.default_rng(seed)
+    labels = np.repeat(np.arange(3), n_per)
+    centres = rng.normal(size=(3, dim)) * 0.6
+    return centres[labels] + rng.normal(size=(3 * n_per, dim)) * 0.5, labels
 
 
 def test_tsne_separates_clusters(tmp_path):
-    rng = np.random.default_rng(0)
-    labels = np.repeat(np.arange(3), 50)
-    centres = rng.normal(size=(3, 32)) * 0.6
-    x = centres[labels] + rng.normal(size=(150, 32)) * 0.5
-    y = plots.tsne(x, perplexity=20, iterations=400)
+    x, labels = _clusters()
+    y = plots.tsne_embedding(x, perplexity=20)
+    assert y.shape == (150, 2)
     d = ((y[:, None] - y[None]) ** 2).sum(-1)
     np.fill_diagonal(d, np.inf)
     assert (labels[d.argmin(1)] == labels).mean() > 0.95
@@ -54,12 +49,34 @@ def test_tsne_separates_clusters(tmp_path):
                       for c in range(3)])
     between = np.linalg.norm(y[labels == 0].mean(0) - y[labels == 1].mean(0))
     assert between > 2 * within
+    np.testing.assert_array_equal(plots.tsne_embedding(x, perplexity=20), y)   # seeded
     assert _is_png(plots.plot_tsne(tmp_path / "fig10.png", x, labels, 3))
 
 
-def test_tsne_rejects_tiny_input():
-    with pytest.raises(ValueError, match="at least 4"):
-        plots.tsne(np.zeros((3, 2)))
+def test_tsne_of_a_short_rollout_and_bad_input():
+    x, _ = _clusters(n_per=3, dim=4)            # 9 points: perplexity capped at (9 - 1) / 3
+    assert plots.tsne_embedding(x).shape == (9, 2)
+    with pytest.raises(ValueError, match="at least 4 points"):
+        plots.tsne_embedding(np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="at least 4 points"):
+        plots.tsne_embedding(np.zeros(10))
+
+
+def test_latent_tsne_figure(tmp_path, monkeypatch):
+    latent, mode = _clusters(n_per=40, dim=20)
+    push = (mode == 1).astype(np.float32)
+    assert _is_png(plots.plot_latent_tsne(tmp_path / "latent_tsne.png", latent, mode, push, 3))
+    assert [p.name for p in tmp_path.iterdir()] == ["latent_tsne.png"]
+    figures = []
+    monkeypatch.setattr(plots, "_save", lambda fig, path: figures.append(fig))
+    plots.plot_latent_tsne(tmp_path / "x.png", latent, mode, push, 3, max_points=100)
+    by_mode, by_phase = figures[0].axes
+    counts = lambda ax: {c.get_label(): len(c.get_offsets()) for c in ax.collections}
+    kept_latent, kept_mode, kept_push = plots._subsample(100, 0, latent, mode, push)
+    rows = [int(np.flatnonzero((latent == r).all(1))[0]) for r in kept_latent]
+    assert rows == sorted(set(rows)) and np.array_equal(kept_mode, mode[rows])   # same rows, in time order
+    assert counts(by_mode) == {f"mode {m + 1}": int(np.sum(kept_mode == m)) for m in range(3)}
+    assert counts(by_phase) == {"glide": int(np.sum(kept_push < 0.5)), "push": int(np.sum(kept_push > 0.5))}
 
 
 def test_training_curves(tmp_path, capsys):
@@ -157,13 +174,13 @@ def test_play_writes_every_output(played):
     assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUTS)
     steps = env.config.episode_steps
     assert iio.imread(out / "rollout.mp4").shape[0] == (steps + 1) // 2
-    for name in ("fig9_modes.png", "fig6_prediction.png", "fig10_tsne.png"):
+    for name in ("fig9_modes.png", "fig6_prediction.png", "fig10_tsne.png", "latent_tsne.png"):
         assert _is_png(out / name)
     from mcap.reader import make_reader
     with open(out / "rollout.mcap", "rb") as f:
         stats = make_reader(f).get_summary().statistics
     assert set(stats.channel_message_counts.values()) == {steps}
-    assert summary["episodes"] == 1 and set(summary["files"]) == {"mcap", "fig9", "fig6", "fig10", "video"}
+    assert summary["episodes"] == 1 and set(summary["files"]) == {"mcap", "fig9", "fig6", "fig10", "latent_tsne", "video"}
 
 
 def test_rollout_records_are_aligned(played):
@@ -182,6 +199,7 @@ def test_rollout_records_are_aligned(played):
     pred_contacts = rec["predicted_dynamics"][..., -3:]
     assert np.all((pred_contacts >= 0) & (pred_contacts <= 1))
     assert rec["hidden"].shape[-1] == cfg.actor_hidden[-1]
+    assert rec["latent"].shape[-1] == cfg.latent_dim          # the input of latent_tsne.png
     np.testing.assert_allclose(rec["time"][0, :3], np.array([1, 2, 3]) * env.config.control_dt, rtol=1e-6)
     np.testing.assert_allclose(rec["command"][0, 0], [1.0, 0.0, 0.0])
 

@@ -2,7 +2,8 @@
 
 - ``plot_modes``: joint trajectories over a mode-coloured background (paper Fig. 9).
 - ``plot_prediction``: the selected mode's predicted vs the actual joint trajectory (Fig. 6).
-- ``tsne`` / ``plot_tsne``: exact t-SNE of the actor's hidden layer coloured by mode (Fig. 10).
+- ``plot_tsne``: t-SNE (scikit-learn) of the actor's hidden layer coloured by mode (Fig. 10).
+- ``plot_latent_tsne``: t-SNE of the selected mode's latent, coloured by mode and by phase.
 - ``plot_training_curves``: reward-group curves from a trainer's ``metrics.jsonl``.
 Mode colours follow the paper's LED bar (mode 1 green, mode 2 blue, mode 3 red).
 """
@@ -21,6 +22,8 @@ from dhal_jax.io.files import atomic_path  # noqa: E402
 from dhal_jax.io.mcap_log import DYNAMICS_NAMES, REWARD_GROUPS  # noqa: E402
 from dhal_jax.io.style import mode_color  # noqa: E402
 
+#: (push indicator > 0.5, name, colour) of the two task phases in ``plot_latent_tsne``.
+PHASE_GROUPS = ((0, "glide", "tab:orange"), (1, "push", "tab:purple"))
 #: Index of ``dq_<joint>`` (q - q_default) inside the dynamics vector.
 DQ_SLICE = slice(DYNAMICS_NAMES.index(f"dq_{robot.JOINT_NAMES[0]}"),
                  DYNAMICS_NAMES.index(f"dq_{robot.JOINT_NAMES[-1]}") + 1)
@@ -92,88 +95,69 @@ def plot_prediction(path, time, predicted, actual, mode=None) -> Path:
     return _save(fig, path)
 
 
-def _conditional_p(dist2: np.ndarray, perplexity: float, tol: float = 1e-5, steps: int = 60):
-    """Row-wise Gaussian affinities whose entropy matches ``log(perplexity)`` (bisection on beta)."""
-    n = dist2.shape[0]
-    target = np.log(perplexity)
-    beta = np.ones(n)
-    lo = np.full(n, -np.inf)
-    hi = np.full(n, np.inf)
-    mask = ~np.eye(n, dtype=bool)
-    for _ in range(steps):
-        logits = -dist2 * beta[:, None]
-        logits[~mask] = -np.inf
-        logits -= logits.max(axis=1, keepdims=True)
-        p = np.exp(logits)
-        p /= p.sum(axis=1, keepdims=True)
-        entropy = -np.sum(np.where(p > 0, p * np.log(np.maximum(p, 1e-300)), 0.0), axis=1)
-        diff = entropy - target
-        if np.all(np.abs(diff) < tol):
-            break
-        up = diff > 0                       # entropy too high -> sharpen (raise beta)
-        lo = np.where(up, beta, lo)
-        hi = np.where(up, hi, beta)
-        beta = np.where(up, np.where(np.isinf(hi), beta * 2, (beta + hi) / 2),
-                        np.where(np.isinf(lo), beta / 2, (beta + lo) / 2))
-    return p
+def tsne_embedding(x, perplexity: float = 30.0, seed: int = 0) -> np.ndarray:
+    """2-D t-SNE (scikit-learn's Barnes-Hut ``TSNE``, PCA init) of ``x`` (N, D), each feature
+    standardised first; the perplexity is capped at (N - 1) / 3 for short rollouts. It runs on
+    one OpenMP thread: the same embedding for a seed on any machine, and for the <= ~1000
+    points of a rollout no slower (several threads on busy cores are many times slower)."""
+    from sklearn.manifold import TSNE
+    from threadpoolctl import threadpool_limits
 
-
-def tsne(x, dim: int = 2, perplexity: float = 30.0, iterations: int = 750, seed: int = 0,
-         learning_rate: float = 200.0) -> np.ndarray:
-    """Exact t-SNE (van der Maaten & Hinton 2008) of ``x`` (N, D); returns (N, dim).
-
-    O(N^2) memory and time per iteration: meant for N <= ~1000 points.
-    Early exaggeration 12 for the first 250 iterations, momentum 0.5 -> 0.8, adaptive gains.
-    """
     x = np.asarray(x, np.float64)
-    n = x.shape[0]
-    if n < 4:
-        raise ValueError(f"t-SNE needs at least 4 points, got {n}")
-    if n > 2000:
-        raise ValueError(f"exact t-SNE is O(N^2); subsample to <= 2000 points, got {n}")
-    perplexity = min(perplexity, (n - 1) / 3.0)
+    if x.ndim != 2 or len(x) < 4:
+        raise ValueError(f"t-SNE needs an (N, D) array with at least 4 points, got shape {x.shape}")
     x = (x - x.mean(0)) / (x.std(0) + 1e-8)
-    sq = np.sum(x * x, axis=1)
-    dist2 = np.maximum(sq[:, None] + sq[None, :] - 2 * x @ x.T, 0.0)
-    p = _conditional_p(dist2, perplexity)
-    p = np.maximum((p + p.T) / (2 * n), 1e-12)
-    rng = np.random.default_rng(seed)
-    y = rng.normal(scale=1e-4, size=(n, dim))
-    velocity = np.zeros_like(y)
-    gains = np.ones_like(y)
-    for it in range(iterations):
-        exaggeration = 12.0 if it < 250 else 1.0
-        ysq = np.sum(y * y, axis=1)
-        num = 1.0 / (1.0 + ysq[:, None] + ysq[None, :] - 2 * y @ y.T)
-        np.fill_diagonal(num, 0.0)
-        q = np.maximum(num / num.sum(), 1e-12)
-        w = (exaggeration * p - q) * num
-        grad = 4.0 * (w.sum(axis=1)[:, None] * y - w @ y)
-        same_sign = np.sign(grad) == np.sign(velocity)
-        gains = np.maximum(np.where(same_sign, gains * 0.8, gains + 0.2), 0.01)
-        momentum = 0.5 if it < 250 else 0.8
-        velocity = momentum * velocity - learning_rate * gains * grad
-        y = y + velocity
-        y -= y.mean(axis=0)
-    return y
+    tsne = TSNE(2, perplexity=min(perplexity, (len(x) - 1) / 3.0), init="pca", random_state=seed)
+    with threadpool_limits(1, user_api="openmp"):
+        return tsne.fit_transform(x)
+
+
+def _subsample(max_points: int, seed: int, *arrays) -> list:
+    """The same random ``max_points`` rows (in time order) of every array, or all rows."""
+    n = len(arrays[0])
+    if n <= max_points:
+        return [np.asarray(a) for a in arrays]
+    keep = np.sort(np.random.default_rng(seed).choice(n, max_points, replace=False))
+    return [np.asarray(a)[keep] for a in arrays]
+
+
+def _scatter_groups(ax, emb, labels, groups) -> None:
+    """One scatter per ``(value, name, colour)`` of ``groups`` where ``labels == value``."""
+    for value, name, color in groups:
+        sel = labels == value
+        if sel.any():
+            ax.scatter(emb[sel, 0], emb[sel, 1], s=8, color=color, label=name)
+    ax.legend(fontsize=8)
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def _mode_groups(num_modes: int) -> list:
+    return [(m, f"mode {m + 1}", mode_color(m)) for m in range(num_modes)]
 
 
 def plot_tsne(path, hidden, mode, num_modes: int, max_points: int = 1000, seed: int = 0) -> Path:
     """t-SNE of the actor's hidden-layer activations coloured by mode (paper Fig. 10)."""
-    hidden, mode = np.asarray(hidden), np.asarray(mode)
-    if len(hidden) > max_points:
-        keep = np.sort(np.random.default_rng(seed).choice(len(hidden), max_points, replace=False))
-        hidden, mode = hidden[keep], mode[keep]
-    emb = tsne(hidden, seed=seed)
+    hidden, mode = _subsample(max_points, seed, hidden, mode)
     fig, ax = plt.subplots(figsize=(6.5, 6))
-    for m in range(num_modes):
-        sel = mode == m
-        if sel.any():
-            ax.scatter(emb[sel, 0], emb[sel, 1], s=8, color=mode_color(m), label=f"mode {m + 1}")
-    ax.legend(fontsize=8)
-    ax.set_xticks([])
-    ax.set_yticks([])
+    _scatter_groups(ax, tsne_embedding(hidden, seed=seed), mode, _mode_groups(num_modes))
     ax.set_title(f"t-SNE of the actor's hidden layer, {len(hidden)} steps (cf. paper Fig. 10)")
+    return _save(fig, path)
+
+
+def plot_latent_tsne(path, latent, mode, push_indicator, num_modes: int, max_points: int = 1000,
+                     seed: int = 0) -> Path:
+    """t-SNE of the selected mode's VAE latent z (the actor's input, eq. 6) over a rollout:
+    left coloured by the automaton's mode, right by the task phase (push where the push
+    indicator is > 0.5, else glide; the pairing of ``dhal_jax.eval.summarize``)."""
+    latent, mode, push = _subsample(max_points, seed, latent, mode, push_indicator)
+    emb = tsne_embedding(latent, seed=seed)
+    fig, (by_mode, by_phase) = plt.subplots(1, 2, figsize=(12, 5.8))
+    _scatter_groups(by_mode, emb, mode, _mode_groups(num_modes))
+    by_mode.set_title("coloured by mode")
+    _scatter_groups(by_phase, emb, (push > 0.5).astype(int), PHASE_GROUPS)
+    by_phase.set_title("coloured by phase")
+    fig.suptitle(f"t-SNE of the selected mode's latent z, {len(latent)} steps (cf. paper Fig. 10)")
     return _save(fig, path)
 
 
