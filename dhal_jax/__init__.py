@@ -1,6 +1,7 @@
 """dhal_jax: DHAL (Discrete-time Hybrid Automata Learning) for a Go1 on a skateboard, in JAX + MJX."""
 
 import os
+import sys
 from importlib import metadata
 from pathlib import Path
 
@@ -29,4 +30,14 @@ def _turn_off_cpu_ynn_fusion() -> None:
         os.environ["XLA_FLAGS"] = f"{flags} {YNN_OFF_FLAG}".strip()
 
 
+def _headless_gl_default() -> None:
+    """``MUJOCO_GL=egl`` on a Linux machine without a display when ``MUJOCO_GL`` is unset:
+    mujoco fixes its OpenGL backend when first imported, and its default (GLFW) needs a
+    display; the video renderer (``io/video.py``) then works headless as it is."""
+    headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    if sys.platform.startswith("linux") and headless and "mujoco" not in sys.modules:
+        os.environ.setdefault("MUJOCO_GL", "egl")
+
+
 _turn_off_cpu_ynn_fusion()
+_headless_gl_default()

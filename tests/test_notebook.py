@@ -29,7 +29,8 @@ def test_quickstart_executes(tmp_path, monkeypatch):
     nb = nbformat.read(NOTEBOOKS / "quickstart.ipynb", as_version=4)
     NotebookClient(nb, timeout=900, kernel_name="python3",
                    resources={"metadata": {"path": str(NOTEBOOKS)}}).execute()
-    for name in ("rollout.mcap", "rollout.mp4", "fig9_modes.png", "fig6_prediction.png", "fig10_tsne.png"):
+    for name in ("rollout.mcap", "rollout.mp4", "fig9_modes.png", "fig6_prediction.png", "fig10_tsne.png",
+                 "latent_tsne.png"):
         assert (run / "play" / name).stat().st_size > 0
     assert (run / "training_curves.png").exists() and (run / "checkpoints").is_dir()
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]

@@ -135,14 +135,62 @@ def test_video_rejects_wrong_qpos(tmp_path):
         video.write_rollout_video(tmp_path / "x.mp4", model, np.zeros((3, 2)), np.zeros(3, int))
 
 
-def test_unknown_backend_is_a_clear_error(monkeypatch):
-    monkeypatch.setenv("MUJOCO_GL", "vulkan")
+def test_label_is_drawn_in_the_corner():
+    frame = np.full((96, 160, 3), 128, np.uint8)
+    out = video.draw_label(frame, "mode 2   t = 1.20 s")
+    changed = np.any(out != frame, axis=-1)
+    rows, cols = np.nonzero(changed)
+    assert rows.min() > 96 // 2 and cols.min() < 10            # bottom-left only
+    assert (out[changed] == 255).all(-1).any() and (out[changed] == 0).all(-1).any()
+    assert (frame == 128).all()
+
+
+def _backend_error(monkeypatch, **patches):
+    for name, value in patches.items():
+        if value is None:
+            monkeypatch.delattr(mujoco, name)
+        else:
+            monkeypatch.setattr(mujoco, name, value)
     video.select_gl_backend.cache_clear()
     try:
-        with pytest.raises(video.RenderError, match="MUJOCO_GL='vulkan'"):
+        with pytest.raises(video.RenderError) as err:
             video.select_gl_backend()
     finally:
         video.select_gl_backend.cache_clear()
+    message = str(err.value)
+    assert "\n" not in message and "libosmesa6" in message and "MUJOCO_GL=egl" in message
+    return message
+
+
+def test_unloadable_backend_is_a_clear_error(monkeypatch):
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    assert "could not load the OpenGL backend MUJOCO_GL='egl'" in _backend_error(monkeypatch, GLContext=None)
+
+
+def test_no_working_backend_is_a_clear_error(monkeypatch):
+    def no_context(*args, **kwargs):
+        raise RuntimeError("eglInitialize failed\nsecond line")
+
+    backend = mujoco.GLContext.__module__.rsplit(".", 1)[-1]
+    message = _backend_error(monkeypatch, Renderer=no_context)
+    assert message.startswith(f"cannot render with MUJOCO_GL={backend} "
+                              "(RuntimeError: eglInitialize failed)")
+
+
+def test_headless_default_backend():
+    import os
+    import subprocess
+    import sys
+
+    def backend(**env):
+        base = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
+        code = "import os, dhal_jax; print(os.environ.get('MUJOCO_GL'))"
+        return subprocess.run([sys.executable, "-c", code], env={**base, **env}, capture_output=True,
+                              text=True, check=True).stdout.strip()
+
+    assert backend() == "egl"
+    assert backend(DISPLAY=":0") == "None"                      # mujoco's own default (GLFW)
+    assert backend(MUJOCO_GL="osmesa") == "osmesa"
 
 
 # --- a short real rollout of a fresh policy (shares its compile with tests/test_eval.py) ---
@@ -212,14 +260,3 @@ def test_play_cli_errors(monkeypatch, tmp_path, capsys):
     assert capsys.readouterr().err == "error: no shipped policy in dhal_jax/assets/policy; pass --checkpoint\n"
     assert play.main(["--checkpoint", str(tmp_path), "--command", "fast"]) == 2
     assert "--command" in capsys.readouterr().err
-
-
-def test_no_working_backend_is_a_clear_error(monkeypatch):
-    monkeypatch.delenv("MUJOCO_GL", raising=False)
-    monkeypatch.setattr(video, "_probe", lambda backend: False)
-    video.select_gl_backend.cache_clear()
-    try:
-        with pytest.raises(video.RenderError, match="libosmesa6"):
-            video.select_gl_backend()
-    finally:
-        video.select_gl_backend.cache_clear()

@@ -1,145 +1,72 @@
-"""Headless rendering of a rollout to ``rollout.mp4`` with C MuJoCo.
+"""Headless rendering of a rollout to ``rollout.mp4`` with ``mujoco.Renderer``.
 
 The rollout's ``qpos`` sequence (from the MJX states) is copied into an ``mjData`` per frame
-(``mj_forward``) and drawn offscreen with a camera tracking the robot. The automaton's current
-mode is shown as a coloured LED bar across the top of the frame, as on the real robot
-(paper Fig. 3c, Sec. V-B), with the mode probabilities as a thin bar under it.
+(``mj_forward``) and rendered offscreen by a camera tracking the robot. The automaton's
+current mode is shown as a coloured LED bar across the top of the frame, as on the real
+robot (paper Fig. 3c, Sec. V-B), with the mode probabilities as a thin bar under it and the
+mode and time written in the bottom-left corner.
 
-OpenGL backend: ``MUJOCO_GL`` if the user set it (``egl``, ``osmesa`` or ``glfw``); otherwise
-the first of ``egl``, ``osmesa`` that can create a context (probed in a subprocess, since
-PyOpenGL binds one platform per process). ``docs/tools.md`` lists the system packages.
+OpenGL backend: mujoco picks it from ``MUJOCO_GL`` when it is first imported (``egl``,
+``osmesa`` or ``glfw``, its default); importing ``dhal_jax`` first sets ``MUJOCO_GL=egl`` on a
+Linux machine without a display when it is unset. ``select_gl_backend`` renders one tiny frame to check it works, or raises
+``RenderError`` with a one-line message that says what to install.
 """
 
 import functools
-import importlib
 import os
-import subprocess
-import sys
 import warnings
 from pathlib import Path
 
 import imageio.v2 as imageio
 import mujoco
 import numpy as np
+from PIL import Image, ImageDraw, ImageFont
 
 from dhal_jax.io.files import atomic_path
 from dhal_jax.io.style import mode_color
 
-HEADLESS_BACKENDS = ("egl", "osmesa")
-SUPPORTED_BACKENDS = HEADLESS_BACKENDS + ("glfw",)
 LED_HEIGHT = 14
 PROB_HEIGHT = 6
-
-_PROBE = """
-import mujoco
-from mujoco.{backend} import GLContext
-ctx = GLContext(16, 16)
-ctx.make_current()
-m = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='.1'/></worldbody></mujoco>")
-con = mujoco.MjrContext(m, mujoco.mjtFontScale.mjFONTSCALE_100)
-con.free()
-ctx.free()
-"""
+LABEL_SIZE = 14
+_INSTALL_HINT = ("install EGL (apt: libegl1 libegl-mesa0 libgl1-mesa-dri) and set MUJOCO_GL=egl, "
+                 "or OSMesa (apt: libosmesa6) and set MUJOCO_GL=osmesa, before Python starts")
+_PROBE_XML = "<mujoco><worldbody><geom size='.1'/></worldbody></mujoco>"
 
 
 class RenderError(RuntimeError):
     """No usable OpenGL backend for offscreen rendering (the message says what to install)."""
 
 
-def _probe(backend: str) -> bool:
-    env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
-    try:
-        result = subprocess.run([sys.executable, "-c", _PROBE.format(backend=backend)], env=env,
-                                capture_output=True, timeout=120, close_fds=False)  # posix_spawn, no fork
-    except subprocess.TimeoutExpired:
-        return False
-    return result.returncode == 0
-
-
 @functools.cache
 def select_gl_backend() -> str:
-    """The OpenGL backend to render with (see the module docstring); raises ``RenderError``."""
-    user = os.environ.get("MUJOCO_GL", "").strip().lower()
-    if user:
-        if user not in SUPPORTED_BACKENDS:
-            raise RenderError(f"MUJOCO_GL={user!r} is not supported for video; use one of "
-                              f"{', '.join(SUPPORTED_BACKENDS)}")
-        return user
-    for backend in HEADLESS_BACKENDS:
-        if _probe(backend):
-            return backend
-    raise RenderError("no headless OpenGL backend works (tried MUJOCO_GL=egl and osmesa); install "
-                      "EGL (apt: libegl1 libgl1-mesa-dri) or OSMesa (apt: libosmesa6)")
-
-
-def _gl_context(backend: str, width: int, height: int):
-    """A current OpenGL context of ``backend`` (PyOpenGL's platform is fixed on first use)."""
-    platform = os.environ.get("PYOPENGL_PLATFORM")
-    if backend in HEADLESS_BACKENDS:
-        if platform and platform.lower() != backend:
-            raise RenderError(f"PYOPENGL_PLATFORM={platform!r} conflicts with MUJOCO_GL={backend!r}")
-        os.environ["PYOPENGL_PLATFORM"] = backend
+    """The backend ``mujoco.Renderer`` renders with (module docstring), once checked by
+    rendering a 16 x 16 frame; raises ``RenderError``."""
+    context = getattr(mujoco, "GLContext", None)
+    if context is None or not hasattr(mujoco, "Renderer"):
+        raise RenderError(f"mujoco could not load the OpenGL backend MUJOCO_GL="
+                          f"{os.environ.get('MUJOCO_GL', '')!r}; {_INSTALL_HINT}")
+    backend = context.__module__.rsplit(".", 1)[-1]
     try:
-        module = importlib.import_module(f"mujoco.{backend}")
-        ctx = module.GLContext(width, height)
-        ctx.make_current()
+        with mujoco.Renderer(mujoco.MjModel.from_xml_string(_PROBE_XML), 16, 16) as renderer:
+            renderer.render()
     except Exception as err:  # noqa: BLE001 - every backend fails in its own way
-        raise RenderError(f"cannot create a {backend} OpenGL context ({type(err).__name__}: "
-                          f"{err}); see docs/tools.md, headless rendering") from None
-    return ctx
+        text = str(err).strip().splitlines()
+        raise RenderError(f"cannot render with MUJOCO_GL={backend} ({type(err).__name__}"
+                          f"{': ' + text[0] if text else ''}); {_INSTALL_HINT}") from None
+    return backend
 
 
-class OffscreenRenderer:
-    """Offscreen renderer of one model with a camera tracking ``track_body``."""
-
-    def __init__(self, model: mujoco.MjModel, width: int = 640, height: int = 480,
-                 track_body: str = "trunk", distance: float = 2.0, azimuth: float = 135.0,
-                 elevation: float = -20.0):
-        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, track_body)
-        if body < 0:
-            raise ValueError(f"model has no body {track_body!r} to track")
-        self.model, self.width, self.height = model, width, height
-        model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
-        model.vis.global_.offheight = max(model.vis.global_.offheight, height)
-        self._gl = _gl_context(select_gl_backend(), width, height)
-        self.data = mujoco.MjData(model)
-        self.scene = mujoco.MjvScene(model, maxgeom=2000)
-        self.option = mujoco.MjvOption()
-        self.camera = mujoco.MjvCamera()
-        self.camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
-        self.camera.trackbodyid = body
-        self.camera.distance, self.camera.azimuth, self.camera.elevation = distance, azimuth, elevation
-        self.context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
-        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self.context)
-        self.viewport = mujoco.MjrRect(0, 0, width, height)
-
-    def render(self, qpos: np.ndarray, label: str = "") -> np.ndarray:
-        """RGB frame (height, width, 3) uint8 of the model at ``qpos``."""
-        self.data.qpos[:] = qpos
-        mujoco.mj_forward(self.model, self.data)
-        self._gl.make_current()
-        mujoco.mjv_updateScene(self.model, self.data, self.option, None, self.camera,
-                               mujoco.mjtCatBit.mjCAT_ALL, self.scene)
-        mujoco.mjr_render(self.viewport, self.scene, self.context)
-        if label:
-            mujoco.mjr_overlay(mujoco.mjtFont.mjFONT_NORMAL, mujoco.mjtGridPos.mjGRID_BOTTOMLEFT,
-                               self.viewport, label, "", self.context)
-        rgb = np.empty((self.height, self.width, 3), np.uint8)
-        mujoco.mjr_readPixels(rgb, None, self.viewport, self.context)
-        return np.flipud(rgb)
-
-    def close(self) -> None:
-        if self._gl is not None:
-            self._gl.make_current()
-            self.context.free()
-            self._gl.free()
-            self._gl = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
+def tracking_camera(model: mujoco.MjModel, body: str = "trunk", distance: float = 2.0,
+                    azimuth: float = 135.0, elevation: float = -20.0) -> mujoco.MjvCamera:
+    """A camera that follows ``body`` at a fixed distance and angle."""
+    body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body)
+    if body_id < 0:
+        raise ValueError(f"model has no body {body!r} to track")
+    camera = mujoco.MjvCamera()
+    camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+    camera.trackbodyid = body_id
+    camera.distance, camera.azimuth, camera.elevation = distance, azimuth, elevation
+    return camera
 
 
 def draw_led_bar(frame: np.ndarray, mode: int, probs: np.ndarray | None = None) -> np.ndarray:
@@ -155,6 +82,21 @@ def draw_led_bar(frame: np.ndarray, mode: int, probs: np.ndarray | None = None) 
     return frame
 
 
+@functools.cache
+def _font():
+    return ImageFont.load_default(size=LABEL_SIZE)
+
+
+def draw_label(frame: np.ndarray, text: str) -> np.ndarray:
+    """``frame`` with ``text`` in white on a dark box in its bottom-left corner."""
+    image = Image.fromarray(frame)
+    draw = ImageDraw.Draw(image)
+    left, top, right, bottom = draw.textbbox((6, frame.shape[0] - LABEL_SIZE - 8), text, font=_font())
+    draw.rectangle((left - 3, top - 3, right + 3, bottom + 3), fill=(0, 0, 0))
+    draw.text((6, frame.shape[0] - LABEL_SIZE - 8), text, fill=(255, 255, 255), font=_font())
+    return np.asarray(image)
+
+
 def write_rollout_video(path, model: mujoco.MjModel, qpos, mode, mode_probs=None,
                         control_dt: float = 0.02, stride: int = 2, width: int = 640,
                         height: int = 480, track_body: str = "trunk") -> Path:
@@ -168,8 +110,13 @@ def write_rollout_video(path, model: mujoco.MjModel, qpos, mode, mode_probs=None
         raise ValueError(f"qpos must have shape (T, {model.nq}), got {qpos.shape}")
     if width % 16 or height % 16:
         raise ValueError(f"video width and height must be multiples of 16, got {width}x{height}")
+    camera = tracking_camera(model, track_body)
+    select_gl_backend()
+    model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
+    model.vis.global_.offheight = max(model.vis.global_.offheight, height)
+    data = mujoco.MjData(model)
     fps = 1.0 / (control_dt * stride)
-    with atomic_path(path) as tmp, OffscreenRenderer(model, width, height, track_body) as renderer, \
+    with atomic_path(path) as tmp, mujoco.Renderer(model, height, width) as renderer, \
             warnings.catch_warnings():
         # imageio-ffmpeg starts ffmpeg with a preexec_fn (fork + exec); JAX's fork warning
         # does not apply to a child that only execs.
@@ -178,9 +125,12 @@ def write_rollout_video(path, model: mujoco.MjModel, qpos, mode, mode_probs=None
                                     ffmpeg_log_level="error")
         try:
             for t in range(0, len(qpos), stride):
-                frame = renderer.render(qpos[t], f"mode {int(mode[t]) + 1}   t = {t * control_dt:.2f} s")
+                data.qpos[:] = qpos[t]
+                mujoco.mj_forward(model, data)
+                renderer.update_scene(data, camera)
                 probs = None if mode_probs is None else np.asarray(mode_probs[t])
-                writer.append_data(draw_led_bar(frame, int(mode[t]), probs))
+                frame = draw_led_bar(renderer.render(), int(mode[t]), probs)
+                writer.append_data(draw_label(frame, f"mode {int(mode[t]) + 1}   t = {t * control_dt:.2f} s"))
         finally:
             writer.close()
     return Path(path)
