@@ -80,3 +80,25 @@ def test_a_source_checkout_uses_its_mjcf_folder():
     assert resources.mjcf_dir() == ROOT / "mjcf"
     assert resources.mjcf_path("scene_flat.xml").is_file()
     assert (resources.shipped_policy_dir() / "3340").is_dir()
+
+
+@pytest.mark.parametrize("environ, platform, headless", [
+    ({}, "linux", True), ({"DISPLAY": ":0"}, "linux", False), ({"WAYLAND_DISPLAY": "w"}, "linux", False),
+    ({"MUJOCO_GL": "osmesa"}, "linux", False), ({}, "darwin", False)])
+def test_headless_gl_only_on_linux_without_a_display_or_a_choice(environ, platform, headless):
+    assert runtime.headless_gl(environ, platform) is headless
+
+
+def test_console_scripts_configure_the_process_before_the_tool_loads():
+    """``dhal-bench`` (dhal_jax.console) sets MUJOCO_GL and the XLA flags before the tool
+    imports mujoco, which fixes its GL backend on import."""
+    code = ("import os, sys\nfrom dhal_jax import console\nsys.argv = ['dhal-bench', '--help']\n"
+            "try:\n    console.bench()\nexcept SystemExit:\n    pass\n"
+            "print(os.environ.get('MUJOCO_GL'), 'mujoco' in sys.modules)")
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
+    env.update(JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                          cwd=ROOT, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    expected = "egl" if sys.platform.startswith("linux") else "None"
+    assert proc.stdout.strip().splitlines()[-1] == f"{expected} True"

@@ -12,9 +12,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-SCRIPTS = {"dhal-train": "dhal_jax.train:main", "dhal-play": "dhal_jax.play:main",
-           "dhal-eval": "dhal_jax.eval:main", "dhal-sim2sim": "dhal_jax.sim2sim:main",
-           "dhal-export": "dhal_jax.export:main", "dhal-bench": "dhal_jax.bench:main"}
+SCRIPTS = {f"dhal-{tool}": f"dhal_jax.console:{tool}"
+           for tool in ("train", "play", "eval", "sim2sim", "export", "bench")}
 #: what a build must not see of a working checkout (virtualenvs, build outputs, runs)
 NOT_SOURCE = shutil.ignore_patterns(".git", "__pycache__", "*.egg-info", "build", "dist", ".venv",
                                     ".ci-venv", "runs", ".whl", "carried", ".pytest_cache")
