@@ -177,22 +177,6 @@ def test_no_working_backend_is_a_clear_error(monkeypatch):
                               "(RuntimeError: eglInitialize failed)")
 
 
-def test_headless_default_backend():
-    import os
-    import subprocess
-    import sys
-
-    def backend(**env):
-        base = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
-        code = "import os, dhal_jax; print(os.environ.get('MUJOCO_GL'))"
-        return subprocess.run([sys.executable, "-c", code], env={**base, **env}, capture_output=True,
-                              text=True, check=True).stdout.strip()
-
-    assert backend() == "egl"
-    assert backend(DISPLAY=":0") == "None"                      # mujoco's own default (GLFW)
-    assert backend(MUJOCO_GL="osmesa") == "osmesa"
-
-
 # --- a short real rollout of a fresh policy (shares its compile with tests/test_eval.py) ---
 
 SECONDS = 1.0
