@@ -100,11 +100,11 @@ def env_rollout(env, state, key, steps):
 
 def bench_env(args) -> dict:
     """Physics and env throughput of the skateboard scene at each ``args.envs`` batch."""
-    from dhal_jax import train
+    from dhal_jax.config import apply_overrides, parse_overrides
     from dhal_jax.envs.config import EnvConfig
 
-    overrides = train.parse_overrides(args.overrides)
-    env = make("skateboard", **fields_dict(train.apply_overrides(EnvConfig(scene=args.scene), overrides)))
+    overrides = parse_overrides(args.overrides)
+    env = make("skateboard", **fields_dict(apply_overrides(EnvConfig(scene=args.scene), overrides)))
     key = jax.random.PRNGKey(args.seed)
     results = []
     for n in args.envs:
@@ -140,11 +140,14 @@ def add_env_parser(sub) -> None:
 
 def bench_train(args) -> dict:
     """End-to-end training rate of a preset, and its rollout-only env-step rate in the same run."""
-    from dhal_jax import parallel, train
+    from dhal_jax import parallel
+    from dhal_jax.config import build_config, parse_overrides
+    from dhal_jax.envs.rewards import GROUPS
+    from dhal_jax.training.step import Trainer
 
-    overrides = train.parse_overrides(args.overrides)
-    cfg = train.build_config(args.preset, overrides, devices=parallel.resolve_devices(args.devices))
-    trainer = train.Trainer(cfg)        # fresh: its compile time is part of the result
+    overrides = parse_overrides(args.overrides)
+    cfg = build_config(args.preset, overrides, devices=parallel.resolve_devices(args.devices))
+    trainer = Trainer(cfg)        # fresh: its compile time is part of the result
     ts = trainer.init_state(cfg.seed)
     rollout_compile = trainer.compile_rollout(ts)
     jax.block_until_ready(trainer.rollout_only(ts))           # warm-up
@@ -167,7 +170,7 @@ def bench_train(args) -> dict:
             "compile_s": compile_s, "rollout_compile_s": rollout_compile,
             "rollout_env_steps_per_s": steps / rollout_s, "rollout_s": rollout_s,
             "learner_share": max(0.0, 1.0 - rollout_s / iteration_s),
-            "final_reward_total": float(sum(jnp.mean(metrics[f"reward/{g}"]) for g in train.GROUPS)),
+            "final_reward_total": float(sum(jnp.mean(metrics[f"reward/{g}"]) for g in GROUPS)),
             "device_memory": memory}
 
 
@@ -189,12 +192,14 @@ def add_train_parser(sub) -> None:
 def bench_profile(args) -> dict:
     """Device time per named scope of a preset's training chunk (``dhal_jax.profiling``): one
     warm call of ``--iterations`` iterations traced by the profiler, seconds per iteration."""
-    from dhal_jax import parallel, profiling, train
+    from dhal_jax import parallel, profiling
+    from dhal_jax.config import build_config, parse_overrides
+    from dhal_jax.training.step import Trainer
 
-    overrides = train.parse_overrides(args.overrides)
-    cfg = train.build_config(args.preset, overrides, devices=parallel.resolve_devices(args.devices))
+    overrides = parse_overrides(args.overrides)
+    cfg = build_config(args.preset, overrides, devices=parallel.resolve_devices(args.devices))
     with profiling.label_mjx_stages():
-        trainer = train.Trainer(cfg)
+        trainer = Trainer(cfg)
         ts = trainer.init_state(cfg.seed)
         compile_s = trainer.compile_chunk(ts, args.iterations)
     ts, _ = jax.block_until_ready(trainer.chunk(ts, args.iterations))       # warm-up
@@ -227,10 +232,11 @@ def _learner_inputs(preset: str, overrides: list, concrete: bool):
     """(train config, learner config, learner state, one minibatch of the preset's size,
     ``obs(n)`` for n samples): abstract shapes for the cost analysis, or random arrays in
     +-0.9 h (inside the action bounds) for timing."""
-    from dhal_jax import learner as L, train
+    from dhal_jax import learner as L
+    from dhal_jax.config import build_config, make_env, parse_overrides
 
-    cfg = train.build_config(preset, train.parse_overrides(overrides))
-    spec, lcfg = train.make_env(cfg).obs_spec, cfg.learner
+    cfg = build_config(preset, parse_overrides(overrides))
+    spec, lcfg = make_env(cfg).obs_spec, cfg.learner
     ls = L.init_learner(jax.random.PRNGKey(0), spec, lcfg)
     m = cfg.steps_per_iteration // lcfg.num_minibatches
     keys = iter(jax.random.split(jax.random.PRNGKey(1), 16))

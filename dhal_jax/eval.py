@@ -101,7 +101,7 @@ def scenario_config(base, scenario: str, seconds=None, cycle_period=None, comman
 def parse_env_overrides(items, base):
     """``["env.rewards.lin_vel=2", "env.sim_dt=0.01"]`` -> the EnvConfig ``base`` with those
     values (ConfigError naming a bad key, value or prefix)."""
-    from dhal_jax.train import apply_overrides, parse_overrides
+    from dhal_jax.config import apply_overrides, parse_overrides
 
     overrides = parse_overrides(items)
     for key in overrides:

@@ -57,9 +57,10 @@ def save_fake_checkpoint(run_dir, params, learner_config):
     import jax.numpy as jnp
     from flax import struct
 
+    from dhal_jax.config import build_config
     from dhal_jax.io.checkpoints import Checkpointer
     from dhal_jax.learner import LearnerState
-    from dhal_jax.train import build_config, save_checkpoint
+    from dhal_jax.training.loop import save_checkpoint
 
     @struct.dataclass
     class FakeTrainState:

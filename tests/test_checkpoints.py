@@ -16,13 +16,16 @@ import pytest
 from flax import struct
 
 from dhal_jax import learner, train
+from dhal_jax.config import TrainConfig, apply_overrides, build_config
 from dhal_jax.config_utils import fields_dict, to_dict
 from dhal_jax.envs import make
 from dhal_jax.io.checkpoints import CheckpointError, Checkpointer, check_layout, load_policy
+from dhal_jax.training.loop import check_matches, run
+from dhal_jax.training.step import get_trainer
 
 
-def toy_config(**overrides) -> train.TrainConfig:
-    return train.build_config("toy", {k: str(v) for k, v in overrides.items()})
+def toy_config(**overrides) -> TrainConfig:
+    return build_config("toy", {k: str(v) for k, v in overrides.items()})
 
 
 def records(run_dir):
@@ -40,11 +43,11 @@ def assert_trees_equal(a, b):
 def runs(tmp_path_factory):
     """4 iterations straight, and 2 + resume (through the CLI parser) + 2."""
     base = tmp_path_factory.mktemp("ckpt")
-    straight = train.run(toy_config(iterations=4, chunk=2), base / "straight", stream=io.StringIO())
-    train.run(toy_config(iterations=2, chunk=2), base / "split", stream=io.StringIO())
+    straight = run(toy_config(iterations=4, chunk=2), base / "straight", stream=io.StringIO())
+    run(toy_config(iterations=2, chunk=2), base / "split", stream=io.StringIO())
     cfg, run_dir, resume = train.resolve_cli(["--resume", str(base / "split"), "iterations=4"])
     assert resume and cfg == toy_config(iterations=4, chunk=2)
-    resumed = train.run(cfg, run_dir, resume=True, stream=io.StringIO())
+    resumed = run(cfg, run_dir, resume=True, stream=io.StringIO())
     return base, straight, resumed
 
 
@@ -171,7 +174,7 @@ def test_checkpoint_without_env_state_resumes_from_fresh_envs(tmp_path):
     """checkpoint_env_state=False: env leaves saved as zeros; resume resets the envs and keeps
     learner, key and iteration."""
     run_dir = tmp_path / "small"
-    first = train.run(toy_config(iterations=2, chunk=2, checkpoint_env_state="false"), run_dir,
+    first = run(toy_config(iterations=2, chunk=2, checkpoint_env_state="false"), run_dir,
                       stream=io.StringIO())
     ckpt = Checkpointer(run_dir / "checkpoints", create=False)
     try:
@@ -179,11 +182,11 @@ def test_checkpoint_without_env_state_resumes_from_fresh_envs(tmp_path):
     finally:
         ckpt.close()
     cfg, _, _ = train.resolve_cli(["--resume", str(run_dir), "iterations=4"])
-    resumed = train.run(cfg, run_dir, resume=True, stream=io.StringIO())
+    resumed = run(cfg, run_dir, resume=True, stream=io.StringIO())
     assert int(resumed.iteration) == 4
     assert [r["iteration"] for r in records(run_dir)] == [0, 1, 2, 3]
     # the restored learner was the trained one: iteration 2's params differ from a fresh init
-    fresh = train.get_trainer(cfg).init_state(cfg.seed)
+    fresh = get_trainer(cfg).init_state(cfg.seed)
     diff = jax.tree.leaves(jax.tree.map(lambda a, b: float(np.abs(np.asarray(a) - np.asarray(b)).max()),
                                         first.learner.params.network, fresh.learner.params.network))
     assert max(diff) > 0
@@ -224,19 +227,19 @@ def test_fresh_prefix_restores_around_a_changed_env_state(tmp_path):
 
 def test_config_from_an_older_version_matches():
     """A checkpoint written before an option existed resumes while that option keeps its default."""
-    cfg = train.build_config("paper")
+    cfg = build_config("paper")
     saved = to_dict(cfg)
     del saved["env"]["rewards"]                       # an older version had no such field
-    train.check_matches(cfg, saved)
-    changed = train.apply_overrides(cfg, {"env.rewards.push_feet_ground": "0.3"})
+    check_matches(cfg, saved)
+    changed = apply_overrides(cfg, {"env.rewards.push_feet_ground": "0.3"})
     with pytest.raises(CheckpointError, match="env.rewards.push_feet_ground"):
-        train.check_matches(changed, saved)
+        check_matches(changed, saved)
 
 
 def test_init_from_warm_starts_the_policy(runs, tmp_path, capsys):
     """init_from copies a trained policy into a fresh run (iteration 0, fresh optimiser)."""
     base, straight, _ = runs
-    warm = train.run(toy_config(iterations=0, init_from=base / "straight"), tmp_path / "warm",
+    warm = run(toy_config(iterations=0, init_from=base / "straight"), tmp_path / "warm",
                      stream=io.StringIO())
     assert int(warm.iteration) == 0 and int(warm.learner.step) == 0
     assert_trees_equal(warm.learner.params.network, straight.learner.params.network)

@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from dhal_jax import bench, train
+from dhal_jax.config import build_config, parse_overrides
 from dhal_jax.config_utils import to_dict
+from dhal_jax.training.loop import GracefulStop
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -73,7 +75,7 @@ def test_print_config_shows_the_resolved_config_and_writes_nothing(tmp_path, cap
             "num_envs=8192", "num_steps=12", "env.sim_dt=0.01", "env.rewards.lin_vel=2.5"]
     assert train.main(argv) == 0
     printed = json.loads(capsys.readouterr().out)
-    assert printed == to_dict(train.build_config("paper", train.parse_overrides(argv[5:])))
+    assert printed == to_dict(build_config("paper", parse_overrides(argv[5:])))
     assert (printed["num_envs"], printed["num_steps"], printed["preset"]) == (8192, 12, "paper")
     assert printed["env"]["sim_dt"] == 0.01 and printed["env"]["rewards"]["lin_vel"] == 2.5
     assert not out.exists()
@@ -118,7 +120,7 @@ def test_ctrl_c_finishes_the_chunk_and_checkpoints_it(tmp_path):
 
 
 def test_a_second_ctrl_c_aborts():
-    stop = train.GracefulStop()
+    stop = GracefulStop()
     stop.handle()
     assert stop.requested
     with pytest.raises(KeyboardInterrupt):

@@ -21,8 +21,11 @@ SCRIPT = r"""
 import io, json, sys
 from pathlib import Path
 import jax, numpy as np
-from dhal_jax import train
+from dhal_jax.config import build_config
 from dhal_jax.io.checkpoints import Checkpointer
+from dhal_jax.train import resolve_cli
+from dhal_jax.training.loop import run
+from dhal_jax.training.step import get_trainer
 
 assert jax.device_count() == 2, jax.devices()
 # sampled per device (dynamics loss noise) or argmax of near-uniform initial logits
@@ -31,8 +34,8 @@ base = Path(sys.argv[1])
 over = {"num_envs": "8", "num_steps": "8", "iterations": "2", "chunk": "2",
         "learner.num_minibatches": "1", "learner.num_epochs": "2", "learner.dynamics_lr": "1e-9",
         "tensorboard": "false"}
-cfg = {d: train.build_config("toy", dict(over, devices=str(d))) for d in (1, 2)}
-final = {d: train.run(cfg[d], base / f"d{d}", stream=io.StringIO()) for d in (1, 2)}
+cfg = {d: build_config("toy", dict(over, devices=str(d))) for d in (1, 2)}
+final = {d: run(cfg[d], base / f"d{d}", stream=io.StringIO()) for d in (1, 2)}
 records = {d: [json.loads(l) for l in (base / f"d{d}" / "metrics.jsonl").read_text().splitlines()]
            for d in (1, 2)}
 out = {"metric_diffs": {}, "sharded": len(final[2].env_state.done.sharding.device_set)}
@@ -46,15 +49,15 @@ out["param_diff"] = max(float(np.max(np.abs(a - b))) for a, b in
                         zip(leaves(final[1].learner.params), leaves(final[2].learner.params)))
 # a 2-device checkpoint restored on 1 device (and back) is the same state, bit for bit
 for saved, other in ((2, 1), (1, 2)):
-    trainer = train.get_trainer(cfg[other])
+    trainer = get_trainer(cfg[other])
     ckpt = Checkpointer(base / f"d{saved}" / "checkpoints", create=False)
     restored, _ = ckpt.restore(trainer.abstract_state())
     ckpt.close()
     out[f"restore_{saved}_on_{other}"] = all(np.array_equal(a, b) for a, b in zip(leaves(restored), leaves(final[saved])))
-    c, run_dir, resume = train.resolve_cli(["--resume", str(base / f"d{saved}"), "iterations=4",
-                                            "--devices", str(other)])
+    c, run_dir, resume = resolve_cli(["--resume", str(base / f"d{saved}"), "iterations=4",
+                                      "--devices", str(other)])
     assert resume and c.devices == other
-    final[f"{saved}to{other}"] = train.run(c, run_dir, resume=True, stream=io.StringIO())
+    final[f"{saved}to{other}"] = run(c, run_dir, resume=True, stream=io.StringIO())
     out[f"resumed_{saved}_on_{other}_iterations"] = int(final[f"{saved}to{other}"].iteration)
 out["resumed_param_diff"] = max(float(np.max(np.abs(a - b))) for a, b in
                                 zip(leaves(final["2to1"].learner.params), leaves(final["1to2"].learner.params)))

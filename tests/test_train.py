@@ -1,7 +1,7 @@
 """Trainer tests on the toy env (CPU, tiny sizes).
 
 All runs here use the ``toy`` preset with the same core config, so they share one compiled
-2-iteration chunk (``train.get_trainer`` caches it per config).
+2-iteration chunk (``training.step.get_trainer`` caches it per config).
 """
 
 import io
@@ -11,8 +11,10 @@ import math
 import numpy as np
 import pytest
 
-from dhal_jax import train
+from dhal_jax.config import TrainConfig, build_config, config_from_dict
 from dhal_jax.config_utils import ConfigError, to_dict
+from dhal_jax.training.loop import run
+from dhal_jax.training.step import get_trainer
 
 GROUPS = ("glide", "push", "sim2real")
 DOCUMENTED_KEYS = (
@@ -25,8 +27,8 @@ DOCUMENTED_KEYS = (
 )
 
 
-def toy_config(**overrides) -> train.TrainConfig:
-    return train.build_config("toy", {k: str(v) for k, v in overrides.items()})
+def toy_config(**overrides) -> TrainConfig:
+    return build_config("toy", {k: str(v) for k, v in overrides.items()})
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +36,7 @@ def short_run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("train") / "toy"
     cfg = toy_config(iterations=4, chunk=2)
     out = io.StringIO()
-    ts = train.run(cfg, run_dir, stream=out)
+    ts = run(cfg, run_dir, stream=out)
     records = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
     return cfg, run_dir, ts, records, out.getvalue()
 
@@ -42,7 +44,7 @@ def short_run(tmp_path_factory):
 def test_run_dir_holds_config_checkpoint_metrics_tensorboard(short_run):
     cfg, run_dir, ts, records, _ = short_run
     assert json.loads((run_dir / "config.json").read_text()) == to_dict(cfg)
-    assert train.config_from_dict(to_dict(cfg)) == cfg
+    assert config_from_dict(to_dict(cfg)) == cfg
     assert (run_dir / "checkpoints" / "4").is_dir()
     assert any((run_dir / "tb").iterdir())
     assert [r["iteration"] for r in records] == [0, 1, 2, 3]
@@ -90,7 +92,7 @@ def test_progress_line_reports_iteration_and_eta(short_run):
 def test_a_fresh_batch_is_not_in_lockstep():
     """The trainer's envs start at random steps of their first episode (``env.start``)."""
     cfg = toy_config()
-    trainer = train.get_trainer(cfg)
+    trainer = get_trainer(cfg)
     for ts in (trainer.init_state(cfg.seed), trainer.with_fresh_envs(trainer.init_state(cfg.seed))):
         t = np.asarray(ts.env_state.pipeline_state.t)
         assert np.all((t >= 0) & (t < cfg.env.episode_steps)) and len(set(t)) > cfg.num_envs // 2
@@ -110,7 +112,7 @@ def test_overrides_reach_nested_configs():
 def test_short_training_improves_the_return(tmp_path):
     """Learning test: the toy's reward per step rises over 40 iterations (10k env steps)."""
     cfg = toy_config(iterations=40, chunk=2, checkpoint_every=40, tensorboard="false")
-    train.run(cfg, tmp_path / "learn", stream=io.StringIO())
+    run(cfg, tmp_path / "learn", stream=io.StringIO())
     records = [json.loads(line) for line in (tmp_path / "learn" / "metrics.jsonl").read_text().splitlines()]
     reward = np.array([r["reward/total"] for r in records])
     first, last = reward[:6].mean(), reward[-6:].mean()

@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import orbax.checkpoint as ocp
 from etils import epath
 
+from dhal_jax.config import config_from_dict
 from dhal_jax.envs.types import ObsSpec
 from dhal_jax.learner import Params
 
@@ -246,8 +247,6 @@ def resolve_checkpoint(path) -> tuple:
 
 def load_policy(path, step=None) -> Policy:
     """Load a trained policy from a run dir (latest checkpoint) or a checkpoint dir."""
-    from dhal_jax.train import config_from_dict  # train imports this module
-
     directory, found_step = resolve_checkpoint(path)
     ckpt = Checkpointer(directory, create=False)
     try:
