@@ -234,6 +234,7 @@ def _learner_inputs(preset: str, overrides: list, concrete: bool):
     +-0.9 h (inside the action bounds) for timing."""
     from dhal_jax import learner as L
     from dhal_jax.config import build_config, make_env, parse_overrides
+    from dhal_jax.training.update import Minibatch
 
     cfg = build_config(preset, parse_overrides(overrides))
     spec, lcfg = make_env(cfg).obs_spec, cfg.learner
@@ -248,9 +249,9 @@ def _learner_inputs(preset: str, overrides: list, concrete: bool):
 
     obs = lambda n: {"actor": f32(n, spec.history, spec.frame), "critic": f32(n, spec.critic)}
     mode = (jnp.zeros((m,), jnp.int32) if concrete else jax.ShapeDtypeStruct((m,), jnp.int32))
-    mb = L.Minibatch(obs=obs(m), action=f32(m, spec.action), log_prob=f32(m), value=f32(m, lcfg.num_critics),
-                     returns=f32(m, lcfg.num_critics), advantage=f32(m), next_dynamics=f32(m, spec.dynamics + spec.contacts),
-                     mode=mode)
+    mb = Minibatch(obs=obs(m), action=f32(m, spec.action), log_prob=f32(m), value=f32(m, lcfg.num_critics),
+                   returns=f32(m, lcfg.num_critics), advantage=f32(m), next_dynamics=f32(m, spec.dynamics + spec.contacts),
+                   mode=mode)
     return cfg, lcfg, ls, mb, obs
 
 
@@ -259,13 +260,14 @@ def bench_cost(args) -> dict:
     minibatch step (PPO gradient, dynamics gradient, both with the optimiser updates) and of
     one batched ``learner.act``; device-independent counts (compiled for the local backend)."""
     from dhal_jax import learner as L
+    from dhal_jax.training.update import dynamics_loss, minibatch_step, ppo_loss
 
     cfg, lcfg, ls, mb, obs = _learner_inputs(args.preset, args.overrides, concrete=False)
     key = jax.random.PRNGKey(0)
-    ppo = _cost(lambda p, b: jax.grad(L.ppo_loss, has_aux=True)(p, b, lcfg), ls.params, mb)
-    dynamics = _cost(lambda p, b, k: jax.grad(L.dynamics_loss, has_aux=True)(
+    ppo = _cost(lambda p, b: jax.grad(ppo_loss, has_aux=True)(p, b, lcfg), ls.params, mb)
+    dynamics = _cost(lambda p, b, k: jax.grad(dynamics_loss, has_aux=True)(
         p, b.obs["actor"], b.next_dynamics, k, lcfg), ls.params, mb, key)
-    step = _cost(lambda s, b, k: L.minibatch_step((s.params, s.opt_state, s.lr), (b, k), lcfg, None),
+    step = _cost(lambda s, b, k: minibatch_step((s.params, s.opt_state, s.lr), (b, k), lcfg, None),
                  ls, mb, key)
     act = _cost(lambda p, o, k: L.act(p, o, k, lcfg), ls.params, obs(cfg.num_envs), key)
     steps = lcfg.num_epochs * lcfg.num_minibatches
@@ -278,9 +280,9 @@ def bench_cost(args) -> dict:
 
 def _minibatch_steps(carry, key, lcfg, mb, repeats: int):
     """``repeats`` learner minibatch steps on the same minibatch, in one scan."""
-    from dhal_jax import learner as L
+    from dhal_jax.training.update import minibatch_step
 
-    body = lambda c, k: (L.minibatch_step(c, (mb, k), lcfg, None)[0], None)
+    body = lambda c, k: (minibatch_step(c, (mb, k), lcfg, None)[0], None)
     return jax.lax.scan(body, carry, jax.random.split(key, repeats))[0]
 
 

@@ -1,19 +1,15 @@
-"""The DHAL learner: config, state, acting and the PPO + dynamics update (paper Sec. IV, app. A).
+"""The DHAL learner: config, parameters, state and acting (paper Sec. IV, app. A).
 
 API (docs/architecture.md, "Learner interface"):
     ls = init_learner(key, obs_spec, cfg)
     action, info = act(ls.params, obs, key, cfg, deterministic=False)
     v = values(ls.params, critic_obs, cfg)
-    ls, metrics = update(ls, batch, key, cfg, axis_name=None)
+    ls, metrics = training.update.update(ls, batch, key, cfg, axis_name=None)
 
-Gradient routing (appendix C): two losses, two optimisers over overlapping parameter groups.
-- PPO loss (surrogate + clipped value losses - entropy) -> actor, critics, encoders; Adam with
-  the adaptive learning rate ``ls.lr`` (rsl_rl style, set per minibatch from the KL).
-- Dynamics loss (MSE + 0.8 BCE + beta KL + c H(p), eqs. 8-9) -> selector, encoders, decoders;
-  Adam with the fixed ``cfg.dynamics_lr``.
-Both gradients are taken at the same parameters in every minibatch, each clipped to
-``max_grad_norm``, and the encoders receive the sum of both updates. The actor reads the
-mode one-hot under stop_gradient, so the PPO loss never reaches the selector.
+The networks (Fig. 3: automaton, beta-VAEs, actor, critics) are ``models.networks.DHALNetwork``;
+``apply_network`` runs one of its methods on ``Params``. The two optimisers of the update
+(appendix C) are built here, ``ppo_tx`` over ``PPO_GROUPS`` and ``dynamics_tx`` over
+``DYNAMICS_GROUPS``, so that ``init_learner`` returns their states with the parameters.
 
 Single-critic variants (Fig. 5): ``critic="single"`` learns one value of the plain sum of the
 three reward groups (wo-transfer), ``"single_transfer"`` of 0.35 glide + 0.4 push + 0.25
@@ -32,11 +28,9 @@ from flax import struct
 from dhal_jax.config_utils import check, replace_checked
 from dhal_jax.envs.rewards import GROUPS as REWARD_GROUPS
 from dhal_jax.envs.types import ObsSpec
-from dhal_jax.models.automaton import greedy_mode, mode_entropy, sample_mode, select_mode
+from dhal_jax.models.automaton import greedy_mode, sample_mode, select_mode
 from dhal_jax.models.networks import DHALNetwork
-from dhal_jax.models.vae import conv_output_length, gaussian_kl, reconstruction_terms, reparameterise
-from dhal_jax.ppo import losses
-from dhal_jax.ppo.gae import gae
+from dhal_jax.models.vae import conv_output_length
 
 POLICIES = ("beta", "gaussian")
 CRITICS = ("multi", "single", "single_transfer")
@@ -173,36 +167,11 @@ class LearnerState:
     step: jax.Array          # number of updates done (int32)
 
 
-@struct.dataclass
-class Transition:
-    """A rollout, leading dims (T, N) (``last_value``: (N, 3)).
-
-    obs: {"actor": (T, N, H, F), "critic": (T, N, C)}; action: what the policy sampled
-    (``info["raw_action"]`` of ``act``: equal to the env action for Beta, the unclipped sample
-    for Gaussian); log_prob: (T, N); value, reward, bootstrap_value: (T, N, 3); done,
-    truncation: (T, N); next_dynamics: (T, N, dynamics + contacts).
-    mode (optional): (T, N) int, ``info["mode"]`` of ``act``; the actor latent in the update
-    uses it (as at rollout); when None the update uses the automaton's argmax mode.
-    """
-
-    obs: dict
-    action: jax.Array
-    log_prob: jax.Array
-    value: jax.Array
-    reward: jax.Array
-    done: jax.Array
-    truncation: jax.Array
-    next_dynamics: jax.Array
-    bootstrap_value: jax.Array
-    last_value: jax.Array
-    mode: Optional[jax.Array] = None
-
-
 def network(params: Params, cfg: LearnerConfig) -> DHALNetwork:
     return DHALNetwork(params.obs_spec, cfg)
 
 
-def _apply(params: Params, cfg: LearnerConfig, method: str, *args):
+def apply_network(params: Params, cfg: LearnerConfig, method: str, *args):
     net = network(params, cfg)
     return net.apply({"params": params.network}, *args, method=getattr(DHALNetwork, method))
 
@@ -213,15 +182,15 @@ def _flat(tx, cfg: LearnerConfig):
     return optax.flatten(tx) if cfg.flat_optimizer else tx
 
 
-def _ppo_tx(cfg: LearnerConfig):
+def ppo_tx(cfg: LearnerConfig):
     return _flat(optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.scale_by_adam()), cfg)
 
 
-def _dynamics_tx(cfg: LearnerConfig):
+def dynamics_tx(cfg: LearnerConfig):
     return _flat(optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(cfg.dynamics_lr)), cfg)
 
 
-def _groups(tree: dict, names) -> dict:
+def param_groups(tree: dict, names) -> dict:
     return {k: tree[k] for k in names}
 
 
@@ -245,8 +214,8 @@ def init_learner(key: jax.Array, obs_spec: ObsSpec, cfg: LearnerConfig) -> Learn
     variables = DHALNetwork(obs_spec, cfg).init(key, history, critic)
     params = Params(network=variables["params"], obs_spec=obs_spec)
     opt_state = {
-        "ppo": _ppo_tx(cfg).init(_groups(params.network, PPO_GROUPS)),
-        "dynamics": _dynamics_tx(cfg).init(_groups(params.network, DYNAMICS_GROUPS)),
+        "ppo": ppo_tx(cfg).init(param_groups(params.network, PPO_GROUPS)),
+        "dynamics": dynamics_tx(cfg).init(param_groups(params.network, DYNAMICS_GROUPS)),
     }
     return LearnerState(params, opt_state, jnp.asarray(cfg.learning_rate, jnp.float32),
                         jnp.zeros((), jnp.int32))
@@ -260,7 +229,7 @@ def _pad_values(v: jax.Array) -> jax.Array:
 
 def values(params: Params, critic_obs: jax.Array, cfg: LearnerConfig) -> jax.Array:
     """Critic values (..., 3): glide, push, sim2real (single critics: column 0, zeros)."""
-    return _pad_values(_apply(params, cfg, "value", critic_obs))
+    return _pad_values(apply_network(params, cfg, "value", critic_obs))
 
 
 def act(params: Params, obs: dict, key: jax.Array, cfg: LearnerConfig, deterministic: bool = False):
@@ -273,17 +242,17 @@ def act(params: Params, obs: dict, key: jax.Array, cfg: LearnerConfig, determini
     """
     history, critic = obs["actor"], obs["critic"]
     mode_key, action_key = jax.random.split(key)
-    logits = _apply(params, cfg, "mode_logits", history)
+    logits = apply_network(params, cfg, "mode_logits", history)
     onehot = greedy_mode(logits) if deterministic else sample_mode(logits, mode_key)
     onehot = jax.lax.stop_gradient(onehot)
-    dist = _apply(params, cfg, "policy", history, critic, onehot)
+    dist = apply_network(params, cfg, "policy", history, critic, onehot)
     raw = dist.deterministic() if deterministic else dist.sample(action_key)
     info = {
         "log_prob": dist.log_prob(raw),
         "values": values(params, critic, cfg),
         "mode": jnp.argmax(onehot, axis=-1).astype(jnp.int32),
         "mode_probs": jax.nn.softmax(logits, axis=-1),
-        "latent": _apply(params, cfg, "latent", history, onehot),   # the actor's z (eq. 6)
+        "latent": apply_network(params, cfg, "latent", history, onehot),   # the actor's z (eq. 6)
         "raw_action": raw,
     }
     return dist.env_action(raw), info
@@ -294,172 +263,10 @@ def predict_dynamics(params: Params, history: jax.Array, cfg: LearnerConfig):
 
     Returns (next clean frame (..., dynamics), contact probabilities (..., contacts), mode (...)).
     """
-    logits = _apply(params, cfg, "mode_logits", history)
+    logits = apply_network(params, cfg, "mode_logits", history)
     onehot = greedy_mode(logits)
-    mu, _ = _apply(params, cfg, "encode", history)
-    frame_k, contact_k = _apply(params, cfg, "decode", mu)
+    mu, _ = apply_network(params, cfg, "encode", history)
+    frame_k, contact_k = apply_network(params, cfg, "decode", mu)
     frame, contact = select_mode(onehot, frame_k), select_mode(onehot, contact_k)
     return frame, jax.nn.sigmoid(contact), jnp.argmax(logits, axis=-1).astype(jnp.int32)
 
-
-def merge_rewards(reward: jax.Array, cfg: LearnerConfig) -> jax.Array:
-    """(..., 3) reward groups -> (..., G) as the critics see them."""
-    if cfg.critic == "multi":
-        return reward
-    weights = jnp.ones(3) if cfg.critic == "single" else jnp.asarray(cfg.advantage_weights)
-    return jnp.sum(reward * weights.astype(reward.dtype), axis=-1, keepdims=True)
-
-
-def advantage_weights(cfg: LearnerConfig) -> tuple:
-    return tuple(cfg.advantage_weights) if cfg.critic == "multi" else (1.0,)
-
-
-@struct.dataclass
-class Minibatch:
-    """Flat samples for the losses (leading dim M)."""
-
-    obs: dict
-    action: jax.Array
-    log_prob: jax.Array
-    value: jax.Array        # (M, G) rollout values
-    returns: jax.Array      # (M, G)
-    advantage: jax.Array    # (M,) normalised, weighted
-    next_dynamics: jax.Array
-    mode: jax.Array         # (M,) int
-
-
-def ppo_loss(params: Params, mb: Minibatch, cfg: LearnerConfig):
-    """Surrogate + value_coef x sum of clipped value losses - entropy_coef x entropy (eq. 19)."""
-    history, critic = mb.obs["actor"], mb.obs["critic"]
-    onehot = jax.nn.one_hot(mb.mode, cfg.num_modes)
-    dist = _apply(params, cfg, "policy", history, critic, onehot)
-    log_prob = dist.log_prob(mb.action)
-    surrogate, clip_fraction = losses.clipped_surrogate(log_prob, mb.log_prob, mb.advantage, cfg.clip_param)
-    value_losses = losses.clipped_value_loss(_apply(params, cfg, "value", critic), mb.value, mb.returns,
-                                             cfg.clip_param)
-    entropy = jnp.mean(dist.entropy())
-    loss = surrogate + cfg.value_coef * jnp.sum(value_losses) - cfg.entropy_coef * entropy
-    metrics = {"policy_loss": surrogate, "entropy": entropy, "clip_fraction": clip_fraction,
-               "approx_kl": losses.approx_kl(log_prob, mb.log_prob)}
-    for name, v in zip(cfg.critic_names, value_losses):
-        metrics[f"value_loss/{name}"] = v
-    return loss, metrics
-
-
-def dynamics_loss(params: Params, history: jax.Array, target: jax.Array, key: jax.Array, cfg: LearnerConfig):
-    """L_DHA = MSE + contact_coef BCE + vae_beta KL + mode_entropy_coef H(p) (eqs. 8-9).
-
-    The mode is a straight-through categorical sample gating every mode's decoder output
-    (eq. 7; each mode decodes a sample of its own latent) and KL, so the automaton learns
-    which mode's VAE predicts the next clean frame best. ``mode_balance_coef`` (off in the
-    paper) adds log K - H(batch-mean p), which keeps every mode in use.
-    """
-    mode_key, z_key = jax.random.split(key)
-    logits = _apply(params, cfg, "mode_logits", history)
-    onehot = sample_mode(logits, mode_key, cfg.gumbel_tau)
-    mu, logvar = _apply(params, cfg, "encode", history)
-    frame_k, contact_k = _apply(params, cfg, "decode", reparameterise(z_key, mu, logvar))
-    mse, bce = reconstruction_terms(select_mode(onehot, frame_k), select_mode(onehot, contact_k),
-                                    target, params.obs_spec.dynamics)
-    kl = select_mode(onehot, gaussian_kl(mu, logvar)[..., None])[..., 0]
-    entropy = mode_entropy(logits)
-    mse, bce, kl, entropy = (jnp.mean(x) for x in (mse, bce, kl, entropy))
-    loss = mse + cfg.contact_coef * bce + cfg.vae_beta * kl + cfg.mode_entropy_coef * entropy
-    if cfg.mode_balance_coef:
-        loss = loss + cfg.mode_balance_coef * mode_imbalance(logits)
-    usage = jnp.mean(greedy_mode(logits).reshape(-1, cfg.num_modes), axis=0)
-    metrics = {"dynamics/mse": mse, "dynamics/bce": bce, "dynamics/kl": kl, "mode_entropy": entropy}
-    for i in range(cfg.num_modes):
-        metrics[f"mode_usage/{i}"] = usage[i]
-    return loss, metrics
-
-
-def mode_imbalance(logits: jax.Array) -> jax.Array:
-    """log K - H(mean p over the batch): 0 when the modes are used equally on average."""
-    mean_p = jnp.mean(jax.nn.softmax(logits, axis=-1).reshape(-1, logits.shape[-1]), axis=0)
-    return jnp.log(logits.shape[-1]) + jnp.sum(mean_p * jnp.log(mean_p + 1e-12))
-
-
-def _apply_updates(network_params: dict, updates: dict) -> dict:
-    out = dict(network_params)
-    for k, u in updates.items():
-        out[k] = optax.apply_updates(out[k], u)
-    return out
-
-
-def minibatch_step(carry, mb_and_key, cfg: LearnerConfig, axis_name: Optional[str]):
-    """One PPO step and one dynamics step from the same parameters (module docstring)."""
-    params, opt_state, lr = carry
-    mb, key = mb_and_key
-    with jax.named_scope("ppo_grad"):
-        ppo_grads, ppo_metrics = jax.grad(ppo_loss, has_aux=True)(params, mb, cfg)
-    with jax.named_scope("dynamics_grad"):
-        dyn_grads, dyn_metrics = jax.grad(dynamics_loss, has_aux=True)(
-            params, mb.obs["actor"], mb.next_dynamics, key, cfg)
-    ppo_grads = losses.pmean(_groups(ppo_grads.network, PPO_GROUPS), axis_name)
-    dyn_grads = losses.pmean(_groups(dyn_grads.network, DYNAMICS_GROUPS), axis_name)
-    metrics = losses.pmean({**ppo_metrics, **dyn_metrics}, axis_name)
-    with jax.named_scope("optimizer"):
-        if cfg.lr_schedule == "adaptive":
-            lr = losses.adaptive_lr(lr, metrics["approx_kl"], cfg.desired_kl, cfg.lr_factor, cfg.lr_min,
-                                    cfg.lr_max)
-        ppo_updates, ppo_state = _ppo_tx(cfg).update(ppo_grads, opt_state["ppo"])
-        ppo_updates = jax.tree.map(lambda u: -lr * u, ppo_updates)
-        dyn_updates, dyn_state = _dynamics_tx(cfg).update(dyn_grads, opt_state["dynamics"])
-        network_params = _apply_updates(_apply_updates(params.network, ppo_updates), dyn_updates)
-    params = params.replace(network=network_params)
-    metrics["lr"] = lr
-    return (params, {"ppo": ppo_state, "dynamics": dyn_state}, lr), metrics
-
-
-def _flatten(x: jax.Array) -> jax.Array:
-    return x.reshape((-1,) + x.shape[2:])
-
-
-def prepare_samples(params: Params, batch: Transition, cfg: LearnerConfig, axis_name: Optional[str] = None):
-    """GAE per group, normalised and weighted advantages, flattened to M = T x N samples."""
-    g = cfg.num_critics
-    adv, returns = gae(merge_rewards(batch.reward, cfg), batch.value[..., :g], batch.done, batch.truncation,
-                       batch.bootstrap_value[..., :g], batch.last_value[..., :g], cfg.gamma, cfg.lam)
-    adv = losses.normalise_advantages(adv, cfg.adv_eps, axis_name)
-    if batch.mode is None:
-        mode = jnp.argmax(_apply(params, cfg, "mode_logits", batch.obs["actor"]), axis=-1)
-    else:
-        mode = batch.mode
-    samples = Minibatch(
-        obs=batch.obs, action=batch.action, log_prob=batch.log_prob, value=batch.value[..., :g],
-        returns=returns, advantage=losses.combine_advantages(adv, advantage_weights(cfg)),
-        next_dynamics=batch.next_dynamics, mode=mode.astype(jnp.int32))
-    return jax.tree.map(_flatten, samples)
-
-
-def update(ls: LearnerState, batch: Transition, key: jax.Array, cfg: LearnerConfig,
-           axis_name: Optional[str] = None):
-    """num_epochs x num_minibatches PPO + dynamics steps on one rollout; returns (ls, metrics).
-
-    Pure and jit-able (lax.scan over epochs and minibatches, shuffled from ``key``). Metrics
-    are means over all minibatch steps, except ``lr`` (the final learning rate).
-    """
-    with jax.named_scope("prepare_samples"):
-        samples = prepare_samples(ls.params, batch, cfg, axis_name)
-    m = samples.action.shape[0]
-    if m % cfg.num_minibatches:
-        raise ValueError(f"batch size {m} (T x N) is not divisible by num_minibatches {cfg.num_minibatches}")
-    size = m // cfg.num_minibatches
-
-    def epoch(carry, epoch_key):
-        perm_key, step_key = jax.random.split(epoch_key)
-        perm = jax.random.permutation(perm_key, m)
-        mbs = jax.tree.map(lambda x: x[perm].reshape((cfg.num_minibatches, size) + x.shape[1:]), samples)
-        keys = jax.random.split(step_key, cfg.num_minibatches)
-        return jax.lax.scan(lambda c, x: minibatch_step(c, x, cfg, axis_name), carry, (mbs, keys))
-
-    carry = (ls.params, ls.opt_state, ls.lr)
-    (params, opt_state, lr), metrics = jax.lax.scan(epoch, carry, jax.random.split(key, cfg.num_epochs))
-    metrics = jax.tree.map(jnp.mean, metrics)
-    metrics["lr"] = lr
-    return LearnerState(params, opt_state, lr, ls.step + 1), metrics
-
-
-__all__ = ["LearnerConfig", "LearnerState", "Params", "Transition", "init_learner", "act", "values",
-           "minibatch_step", "update", "ppo_loss", "dynamics_loss", "predict_dynamics", "small_config"]

@@ -5,7 +5,7 @@ compiled. With one device it is a plain ``jax.jit`` (the single-device code path
 collectives). With ``n > 1`` the function runs under ``jax.shard_map`` over a 1-D mesh with
 axis ``"devices"``: every ``TrainState`` field listed in ``SHARDED_FIELDS`` (env states,
 env indices, running episode statistics) is split along its leading env axis, the rest
-(learner state, key, iteration counter) is replicated, ``learner.update(...,
+(learner state, key, iteration counter) is replicated, ``training.update.update(...,
 axis_name="devices")`` averages gradients and advantage statistics with ``pmean``, and the
 trainer ``pmean``s/``psum``s its metrics. Per-env random keys are ``fold_in``s of global env
 indices, so a run gives the same rollouts for any device count at the same total batch. The

@@ -26,7 +26,7 @@ import tempfile
 
 import jax
 
-#: Named scopes of the trainer (training.step.rollout_step, envs.skateboard, learner).
+#: Named scopes of the trainer (training.step.rollout_step, envs.skateboard, training.update).
 SCOPES = ("act", "env_step", "physics", "prepare_samples", "ppo_grad", "dynamics_grad", "optimizer")
 #: MJX's own named scopes (mujoco.mjx._src.forward).
 MJX_SCOPES = ("step", "forward", "fwd_position", "fwd_velocity", "fwd_actuation", "fwd_acceleration",

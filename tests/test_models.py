@@ -15,6 +15,7 @@ from dhal_jax.models.networks import DHALNetwork
 from flax import linen as nn
 
 from dhal_jax.models.vae import WindowConv, conv_output_length
+from dhal_jax.training.update import mode_imbalance
 
 SPEC = ObsSpec(history=20, frame=6, critic=7, dynamics=5, contacts=2, action=3)
 H = 3.0
@@ -42,12 +43,12 @@ def test_act_shapes_and_ranges(num_modes):
     assert jnp.all((info["mode"] >= 0) & (info["mode"] < num_modes))
     np.testing.assert_allclose(info["mode_probs"].sum(-1), 1.0, rtol=1e-5)
     # the latent is the selected mode's VAE mean
-    mu, _ = learner._apply(ls.params, cfg, "encode", obs["actor"])
+    mu, _ = learner.apply_network(ls.params, cfg, "encode", obs["actor"])
     np.testing.assert_allclose(info["latent"], select_mode(jax.nn.one_hot(info["mode"], num_modes), mu),
                                rtol=1e-5, atol=1e-6)
     det, det_info = learner.act(ls.params, obs, jax.random.key(3), cfg, deterministic=True)
     np.testing.assert_array_equal(det_info["mode"], jnp.argmax(det_info["mode_probs"], -1))
-    dist = learner._apply(ls.params, cfg, "policy", obs["actor"], obs["critic"],
+    dist = learner.apply_network(ls.params, cfg, "policy", obs["actor"], obs["critic"],
                           jax.nn.one_hot(det_info["mode"], num_modes))
     np.testing.assert_allclose(det, H * (2 * dist.alpha / (dist.alpha + dist.beta) - 1), rtol=1e-5, atol=1e-5)
     frame, contacts, mode = learner.predict_dynamics(ls.params, obs["actor"], cfg)
@@ -91,9 +92,9 @@ def test_encoder_conv_switch_keeps_params_and_values():
     cfg = learner.small_config()
     ls = learner.init_learner(jax.random.key(0), SPEC, cfg)
     history = _obs(jax.random.key(1), (4,))["actor"]
-    mu, logvar = learner._apply(ls.params, cfg, "encode", history)
+    mu, logvar = learner.apply_network(ls.params, cfg, "encode", history)
     xla = learner.small_config(encoder_conv="xla")
-    mu_x, logvar_x = learner._apply(ls.params, xla, "encode", history)
+    mu_x, logvar_x = learner.apply_network(ls.params, xla, "encode", history)
     np.testing.assert_allclose(mu, mu_x, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(logvar, logvar_x, rtol=1e-5, atol=1e-6)
     with pytest.raises(ConfigError, match="encoder_conv"):
@@ -200,6 +201,6 @@ def test_gaussian_policy():
 
 def test_mode_imbalance():
     uniform = jnp.log(jnp.array([[0.9, 0.05, 0.05], [0.05, 0.9, 0.05], [0.05, 0.05, 0.9]]))
-    np.testing.assert_allclose(learner.mode_imbalance(uniform), 0.0, atol=1e-6)
+    np.testing.assert_allclose(mode_imbalance(uniform), 0.0, atol=1e-6)
     collapsed = jnp.log(jnp.array([[0.9, 0.05, 0.05]] * 3))
-    assert learner.mode_imbalance(collapsed) > 0.3
+    assert mode_imbalance(collapsed) > 0.3

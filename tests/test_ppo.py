@@ -11,6 +11,7 @@ from dhal_jax import learner
 from dhal_jax.envs.types import ObsSpec
 from dhal_jax.ppo import losses
 from dhal_jax.ppo.gae import gae
+from dhal_jax.training.update import Transition, merge_rewards, update
 
 SPEC = ObsSpec(history=20, frame=6, critic=7, dynamics=5, contacts=2, action=3)
 T, N = 4, 32
@@ -65,9 +66,9 @@ def test_advantage_normalisation_and_weights():
 
 def test_reward_merging_for_single_critics():
     r = jnp.array([[1.0, 2.0, 4.0]])
-    np.testing.assert_allclose(learner.merge_rewards(r, learner.LearnerConfig(critic="multi")), r)
-    np.testing.assert_allclose(learner.merge_rewards(r, learner.LearnerConfig(critic="single")), [[7.0]])
-    np.testing.assert_allclose(learner.merge_rewards(r, learner.LearnerConfig(critic="single_transfer")),
+    np.testing.assert_allclose(merge_rewards(r, learner.LearnerConfig(critic="multi")), r)
+    np.testing.assert_allclose(merge_rewards(r, learner.LearnerConfig(critic="single")), [[7.0]])
+    np.testing.assert_allclose(merge_rewards(r, learner.LearnerConfig(critic="single_transfer")),
                                [[0.35 + 0.8 + 1.0]], rtol=1e-6)
 
 
@@ -109,7 +110,7 @@ def _batch(ls, cfg, key, reward_fn=None):
     last = obs["actor"][..., -1, :]
     contacts = (last[..., :SPEC.contacts] > 0).astype(jnp.float32)
     target = jnp.concatenate([last[..., :SPEC.dynamics] * 0.5, contacts], -1)
-    return learner.Transition(
+    return Transition(
         obs=obs, action=info["raw_action"], log_prob=info["log_prob"], value=info["values"], reward=reward,
         done=jnp.ones((T, N)), truncation=jnp.zeros((T, N)), next_dynamics=target,
         bootstrap_value=info["values"], last_value=info["values"][0], mode=info["mode"])
@@ -121,16 +122,16 @@ CFG = learner.small_config(num_epochs=2, num_minibatches=4, learning_rate=1e-3, 
 
 @pytest.fixture(scope="module")
 def jitted():
-    update = jax.jit(lambda ls, b, k: learner.update(ls, b, k, CFG))
+    jit_update = jax.jit(lambda ls, b, k: update(ls, b, k, CFG))
     batch = jax.jit(lambda ls, k: _batch(ls, CFG, k, lambda a: -jnp.mean((a - 1.5) ** 2, -1)))
-    return update, batch
+    return jit_update, batch
 
 
 def test_update_runs_and_metrics_are_finite(jitted):
-    update, _ = jitted
+    jit_update, _ = jitted
     ls = learner.init_learner(jax.random.key(0), SPEC, CFG)
     batch = _batch(ls, CFG, jax.random.key(1))
-    new, metrics = update(ls, batch, jax.random.key(2))
+    new, metrics = jit_update(ls, batch, jax.random.key(2))
     expected = {"policy_loss", "entropy", "approx_kl", "clip_fraction", "lr", "dynamics/mse", "dynamics/bce",
                 "dynamics/kl", "mode_entropy", "value_loss/glide", "value_loss/push", "value_loss/sim2real",
                 "mode_usage/0", "mode_usage/1", "mode_usage/2"}
@@ -142,12 +143,12 @@ def test_update_runs_and_metrics_are_finite(jitted):
 
 
 def test_update_reduces_losses_on_a_fixed_batch(jitted):
-    update, _ = jitted
+    jit_update, _ = jitted
     ls = learner.init_learner(jax.random.key(0), SPEC, CFG)
     batch = _batch(ls, CFG, jax.random.key(1))
     first = None
     for i in range(10):
-        ls, metrics = update(ls, batch, jax.random.key(10 + i))
+        ls, metrics = jit_update(ls, batch, jax.random.key(10 + i))
         first = first or metrics
     for name in ("dynamics/mse", "dynamics/bce", "value_loss/glide", "value_loss/push", "value_loss/sim2real"):
         assert metrics[name] < 0.9 * first[name], name
@@ -155,7 +156,7 @@ def test_update_reduces_losses_on_a_fixed_batch(jitted):
 
 def test_update_improves_a_bandit(jitted):
     """One-step episodes, glide reward -mean((a - 1.5)^2): the Beta policy's mean moves to 1.5."""
-    update, batch_fn = jitted
+    jit_update, batch_fn = jitted
     ls = learner.init_learner(jax.random.key(0), SPEC, CFG)
     key = jax.random.key(1)
     rewards = []
@@ -163,7 +164,7 @@ def test_update_improves_a_bandit(jitted):
         key, kb, ku = jax.random.split(key, 3)
         batch = batch_fn(ls, kb)
         rewards.append(float(batch.reward[..., 0].mean()))
-        ls, _ = update(ls, batch, ku)
+        ls, _ = jit_update(ls, batch, ku)
     assert np.mean(rewards[-3:]) > np.mean(rewards[:3]) + 0.5
 
 
@@ -173,7 +174,7 @@ def test_update_variants(overrides):
     cfg = dataclasses.replace(CFG, **overrides)
     ls = learner.init_learner(jax.random.key(0), SPEC, cfg)
     batch = _batch(ls, cfg, jax.random.key(1)).replace(mode=None)
-    new, metrics = jax.jit(lambda ls, b, k: learner.update(ls, b, k, cfg))(ls, batch, jax.random.key(2))
+    new, metrics = jax.jit(lambda ls, b, k: update(ls, b, k, cfg))(ls, batch, jax.random.key(2))
     assert "value_loss/single_transfer" in metrics and "value_loss/glide" not in metrics
     assert all(np.isfinite(float(v)) for v in metrics.values())
     assert cfg.lr_min <= float(new.lr) <= cfg.lr_max and float(new.lr) != cfg.learning_rate
@@ -183,17 +184,17 @@ def test_update_rejects_indivisible_batch():
     cfg = dataclasses.replace(CFG, num_minibatches=5)
     ls = learner.init_learner(jax.random.key(0), SPEC, cfg)
     with pytest.raises(ValueError, match="not divisible"):
-        learner.update(ls, _batch(ls, cfg, jax.random.key(1)), jax.random.key(2), cfg)
+        update(ls, _batch(ls, cfg, jax.random.key(1)), jax.random.key(2), cfg)
 
 
 def test_flat_optimizer_gives_the_same_update(jitted):
     """``flat_optimizer``: the optimisers on raveled parameters make the same step."""
-    update, _ = jitted
+    jit_update, _ = jitted
     flat = dataclasses.replace(CFG, flat_optimizer=True)
     ls = learner.init_learner(jax.random.key(0), SPEC, CFG)
     ls_flat = learner.init_learner(jax.random.key(0), SPEC, flat)
     batch = _batch(ls, CFG, jax.random.key(1))
-    new, _ = update(ls, batch, jax.random.key(2))
-    new_flat, _ = jax.jit(lambda s, b, k: learner.update(s, b, k, flat))(ls_flat, batch, jax.random.key(2))
+    new, _ = jit_update(ls, batch, jax.random.key(2))
+    new_flat, _ = jax.jit(lambda s, b, k: update(s, b, k, flat))(ls_flat, batch, jax.random.key(2))
     jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6),
                  new.params.network, new_flat.params.network)

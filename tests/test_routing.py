@@ -8,6 +8,7 @@ import pytest
 
 from dhal_jax import learner
 from dhal_jax.envs.types import ObsSpec
+from dhal_jax.training.update import Transition, dynamics_loss, ppo_loss, prepare_samples, update
 
 SPEC = ObsSpec(history=20, frame=6, critic=7, dynamics=5, contacts=2, action=3)
 CFG = learner.small_config()
@@ -30,7 +31,7 @@ def setup():
            "critic": jax.random.normal(keys[1], (t, n, SPEC.critic))}
     _, info = learner.act(ls.params, obs, keys[2], CFG)
     contacts = (jax.random.uniform(keys[3], (t, n, SPEC.contacts)) < 0.5).astype(jnp.float32)
-    batch = learner.Transition(
+    batch = Transition(
         obs=obs, action=info["raw_action"], log_prob=info["log_prob"] - 0.1, value=info["values"],
         reward=jax.random.normal(keys[4], (t, n, 3)), done=jnp.zeros((t, n)), truncation=jnp.zeros((t, n)),
         next_dynamics=jnp.concatenate([jax.random.normal(keys[5], (t, n, SPEC.dynamics)), contacts], -1),
@@ -40,8 +41,8 @@ def setup():
 
 def test_ppo_loss_never_reaches_mode_selector(setup):
     ls, batch, _ = setup
-    samples = learner.prepare_samples(ls.params, batch, CFG)
-    grads, _ = jax.grad(learner.ppo_loss, has_aux=True)(ls.params, samples, CFG)
+    samples = prepare_samples(ls.params, batch, CFG)
+    grads, _ = jax.grad(ppo_loss, has_aux=True)(ls.params, samples, CFG)
     g = grads.network
     assert _all_zero(g["selector"])
     assert _all_zero(g["decoders"])
@@ -63,7 +64,7 @@ def test_rollout_log_prob_never_reaches_mode_selector(setup):
 
 def test_dynamics_loss_never_reaches_actor_or_critics(setup):
     ls, batch, obs = setup
-    grads, _ = jax.grad(learner.dynamics_loss, has_aux=True)(
+    grads, _ = jax.grad(dynamics_loss, has_aux=True)(
         ls.params, obs["actor"], batch.next_dynamics, jax.random.key(3), CFG)
     g = grads.network
     assert _all_zero(g["actor"])
@@ -75,7 +76,7 @@ def test_update_moves_selector_only_through_dynamics(setup):
     """With the dynamics learning rate ~0, an update leaves the automaton (almost) as it was."""
     ls, batch, _ = setup
     cfg = learner.small_config(dynamics_lr=1e-30, num_epochs=1, num_minibatches=2)
-    new, _ = learner.update(ls, batch, jax.random.key(4), cfg)
+    new, _ = update(ls, batch, jax.random.key(4), cfg)
     for old, upd in zip(jax.tree.leaves(ls.params.network["selector"]),
                         jax.tree.leaves(new.params.network["selector"])):
         np.testing.assert_allclose(upd, old, atol=1e-20)
@@ -95,10 +96,10 @@ def test_bfloat16_compute_is_mixed_precision(setup):
     np.testing.assert_allclose(i16["latent"], i32["latent"], atol=0.05, rtol=0.05)
     np.testing.assert_allclose(i16["values"], i32["values"], atol=0.05, rtol=0.05)
     assert not np.array_equal(a16, a32)                 # it did compute in bfloat16
-    samples = learner.prepare_samples(ls.params, batch, cfg16)
-    grads, _ = jax.grad(learner.ppo_loss, has_aux=True)(ls.params, samples, cfg16)
+    samples = prepare_samples(ls.params, batch, cfg16)
+    grads, _ = jax.grad(ppo_loss, has_aux=True)(ls.params, samples, cfg16)
     assert _all_zero(grads.network["selector"]) and _none_zero(grads.network["actor"])
-    new, metrics = learner.update(ls, batch, jax.random.key(4), cfg16)
+    new, metrics = update(ls, batch, jax.random.key(4), cfg16)
     assert all(x.dtype == jnp.float32 for x in jax.tree.leaves(new.params.network))
     assert all(np.isfinite(v) for v in jax.tree.leaves(metrics))
 

@@ -106,7 +106,7 @@ def start_params(start: str, policy, lcfg, key) -> learner.Params:
 def fit_variant(params, lcfg, hist, target, steps: int, batch: int, seed: int):
     """``params`` fitted to the data with one variant's settings (jitted per config)."""
     fn = jax.jit(fit_dynamics, static_argnums=(4, 5, 6, 7))
-    return fn(params, jax.random.key(seed), hist, target, lcfg, steps, batch, learner._dynamics_tx(lcfg))
+    return fn(params, jax.random.key(seed), hist, target, lcfg, steps, batch, learner.dynamics_tx(lcfg))
 
 
 def evaluate_fit(params, lcfg, initial, rec) -> dict:

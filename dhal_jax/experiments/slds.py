@@ -38,6 +38,7 @@ import optax
 from dhal_jax import learner
 from dhal_jax.config_utils import ConfigError, OneLineParser, check, fields_dict, parse_value, replace_checked
 from dhal_jax.envs.types import ObsSpec
+from dhal_jax.training.update import dynamics_loss
 
 #: Per true mode: rotation angle (rad), contraction of A_m = contraction x R(angle), offset b_m.
 MODES = ((0.8, 0.9, (1.0, 0.0)), (-0.8, 0.9, (-1.0, 0.0)), (0.0, 0.5, (0.0, 1.0)))
@@ -127,7 +128,7 @@ def obs_spec(cfg: SLDSConfig) -> ObsSpec:
 
 def fit_dynamics(params: learner.Params, key, hist, target, lcfg: learner.LearnerConfig, steps: int,
                  batch_size: int, tx: optax.GradientTransformation) -> learner.Params:
-    """``params`` with the automaton + K VAEs fitted by ``tx`` on ``learner.dynamics_loss``
+    """``params`` with the automaton + K VAEs fitted by ``tx`` on ``dynamics_loss``
     alone, over ``steps`` random minibatches of (history window, dynamics target) pairs (one
     lax.scan). Shared with ``mode_fit`` (the skateboard's dynamics)."""
     hist, target = jnp.asarray(hist), jnp.asarray(target)
@@ -136,7 +137,7 @@ def fit_dynamics(params: learner.Params, key, hist, target, lcfg: learner.Learne
         params, opt_state = carry
         idx_key, loss_key = jax.random.split(step_key)
         idx = jax.random.randint(idx_key, (batch_size,), 0, hist.shape[0])
-        grads, _ = jax.grad(learner.dynamics_loss, has_aux=True)(params, hist[idx], target[idx], loss_key, lcfg)
+        grads, _ = jax.grad(dynamics_loss, has_aux=True)(params, hist[idx], target[idx], loss_key, lcfg)
         updates, opt_state = tx.update(grads.network, opt_state)
         return (params.replace(network=optax.apply_updates(params.network, updates)), opt_state), None
 

@@ -1,1 +1,1 @@
-"""Training: the pure step (``step``) and the host loop of a run (``loop``)."""
+"""Training: the pure step (``step``, ``update``) and the host loop of a run (``loop``)."""

@@ -7,7 +7,7 @@ checkpoint. Record keys of ``metrics.jsonl`` (``chunk_records``): ``iteration`` 
 (``glide/<term>``, ``push/<term>``, ``sim2real/<term>``, ``phase``, indicators; mean per
 step), ``nan_reset`` (env resets after NaN in the iteration), ``termination/<cause>``
 (episodes failed by ``trunk_tilt``, ``board_tilt`` or ``yaw_diff`` in the iteration; one
-failure can have several causes), ``learner/<name>`` (from ``learner.update``:
+failure can have several causes), ``learner/<name>`` (from ``training.update.update``:
 ``policy_loss``, ``value_loss/<critic>``, ``entropy``, ``approx_kl``, ``clip_fraction``,
 ``lr``, ``dynamics/{mse,bce,kl}``, ``mode_entropy``, ``mode_usage/<k>``), ``episode/count``
 and, when episodes ended in the iteration, ``episode/return_<group>``, ``episode/return`` and

@@ -1,7 +1,7 @@
 """The pure training step: rollout, GAE, PPO + dynamics update, ``chunk`` iterations in one scan.
 
 The iteration (Fig. 3): ``num_steps`` of ``learner.act`` + vmapped ``env.step`` in a
-``lax.scan`` (``rollout``), then ``learner.update`` (per-critic GAE, PPO epochs,
+``lax.scan`` (``rollout``), then ``training.update.update`` (per-critic GAE, PPO epochs,
 dynamics loss); ``train_chunk`` scans ``length`` iterations. All randomness comes from
 ``TrainState.key``: per env and step keys are ``fold_in``s of a global env index, so results
 do not depend on how envs are split over devices. ``Trainer`` holds the jitted chunks of one
@@ -25,6 +25,7 @@ from dhal_jax.envs.batching import vmap_envs
 from dhal_jax.envs.types import State
 from dhal_jax.io.checkpoints import CheckpointError, load_policy
 from dhal_jax.io.metrics import GROUPS
+from dhal_jax.training.update import Transition, update
 
 
 @struct.dataclass
@@ -135,17 +136,17 @@ def rollout(ts: TrainState, key, env, cfg: TrainConfig):
 
 
 def train_iteration(ts: TrainState, env, cfg: TrainConfig, axis_name=None):
-    """One PPO iteration: rollout, GAE + epochs + dynamics loss (``learner.update``)."""
+    """One PPO iteration: rollout, GAE + epochs + dynamics loss (``training.update.update``)."""
     key, k_roll, k_update = jax.random.split(ts.key, 3)
     (env_state, ep_ret, ep_len), out, metrics, sums = rollout(ts, k_roll, env, cfg)
     params, lcfg = ts.learner.params, cfg.learner
-    batch = learner_lib.Transition(
+    batch = Transition(
         obs=out["obs"], action=out["action"], log_prob=out["log_prob"], value=out["value"],
         reward=out["reward"], done=out["done"], truncation=out["truncation"],
         next_dynamics=out["next_dynamics"], mode=out["mode"],
         bootstrap_value=learner_lib.values(params, out["terminal_critic"], lcfg),
         last_value=learner_lib.values(params, env_state.obs["critic"], lcfg))
-    ls, lmetrics = learner_lib.update(ts.learner, batch, k_update, lcfg, axis_name=axis_name)
+    ls, lmetrics = update(ts.learner, batch, k_update, lcfg, axis_name=axis_name)
     metrics.update({f"learner/{k}": jnp.mean(v) for k, v in lmetrics.items()})
     if axis_name is not None:
         metrics = jax.lax.pmean(metrics, axis_name)

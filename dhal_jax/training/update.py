@@ -1,0 +1,214 @@
+"""The DHAL update: PPO + dynamics losses on one rollout (paper Sec. IV, app. A and C).
+
+``ls, metrics = update(ls, batch, key, cfg, axis_name=None)`` runs ``num_epochs`` x
+``num_minibatches`` steps on a ``Transition`` (GAE per reward group, ``ppo.gae``).
+
+Gradient routing (appendix C): two losses, two optimisers over overlapping parameter groups.
+- PPO loss (surrogate + clipped value losses - entropy, eq. 19; ``ppo.losses``) -> actor,
+  critics, encoders; Adam with the adaptive learning rate ``ls.lr`` (rsl_rl style, set per
+  minibatch from the KL).
+- Dynamics loss (MSE + 0.8 BCE + beta KL + c H(p), eqs. 8-9) -> selector, encoders, decoders;
+  Adam with the fixed ``cfg.dynamics_lr``.
+Both gradients are taken at the same parameters in every minibatch, each clipped to
+``max_grad_norm``, and the encoders receive the sum of both updates. The actor reads the
+mode one-hot under stop_gradient, so the PPO loss never reaches the selector.
+"""
+
+from typing import Optional
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from dhal_jax.learner import (DYNAMICS_GROUPS, PPO_GROUPS, LearnerConfig, LearnerState, Params, apply_network,
+                              dynamics_tx, param_groups, ppo_tx)
+from dhal_jax.models.automaton import greedy_mode, mode_entropy, sample_mode, select_mode
+from dhal_jax.models.vae import gaussian_kl, reconstruction_terms, reparameterise
+from dhal_jax.ppo import losses
+from dhal_jax.ppo.gae import gae
+
+
+@struct.dataclass
+class Transition:
+    """A rollout, leading dims (T, N) (``last_value``: (N, 3)).
+
+    obs: {"actor": (T, N, H, F), "critic": (T, N, C)}; action: what the policy sampled
+    (``info["raw_action"]`` of ``act``: equal to the env action for Beta, the unclipped sample
+    for Gaussian); log_prob: (T, N); value, reward, bootstrap_value: (T, N, 3); done,
+    truncation: (T, N); next_dynamics: (T, N, dynamics + contacts).
+    mode (optional): (T, N) int, ``info["mode"]`` of ``act``; the actor latent in the update
+    uses it (as at rollout); when None the update uses the automaton's argmax mode.
+    """
+
+    obs: dict
+    action: jax.Array
+    log_prob: jax.Array
+    value: jax.Array
+    reward: jax.Array
+    done: jax.Array
+    truncation: jax.Array
+    next_dynamics: jax.Array
+    bootstrap_value: jax.Array
+    last_value: jax.Array
+    mode: Optional[jax.Array] = None
+
+
+def merge_rewards(reward: jax.Array, cfg: LearnerConfig) -> jax.Array:
+    """(..., 3) reward groups -> (..., G) as the critics see them."""
+    if cfg.critic == "multi":
+        return reward
+    weights = jnp.ones(3) if cfg.critic == "single" else jnp.asarray(cfg.advantage_weights)
+    return jnp.sum(reward * weights.astype(reward.dtype), axis=-1, keepdims=True)
+
+
+def advantage_weights(cfg: LearnerConfig) -> tuple:
+    return tuple(cfg.advantage_weights) if cfg.critic == "multi" else (1.0,)
+
+
+@struct.dataclass
+class Minibatch:
+    """Flat samples for the losses (leading dim M)."""
+
+    obs: dict
+    action: jax.Array
+    log_prob: jax.Array
+    value: jax.Array        # (M, G) rollout values
+    returns: jax.Array      # (M, G)
+    advantage: jax.Array    # (M,) normalised, weighted
+    next_dynamics: jax.Array
+    mode: jax.Array         # (M,) int
+
+
+def ppo_loss(params: Params, mb: Minibatch, cfg: LearnerConfig):
+    """Surrogate + value_coef x sum of clipped value losses - entropy_coef x entropy (eq. 19)."""
+    history, critic = mb.obs["actor"], mb.obs["critic"]
+    onehot = jax.nn.one_hot(mb.mode, cfg.num_modes)
+    dist = apply_network(params, cfg, "policy", history, critic, onehot)
+    log_prob = dist.log_prob(mb.action)
+    surrogate, clip_fraction = losses.clipped_surrogate(log_prob, mb.log_prob, mb.advantage, cfg.clip_param)
+    value_losses = losses.clipped_value_loss(apply_network(params, cfg, "value", critic), mb.value, mb.returns,
+                                             cfg.clip_param)
+    entropy = jnp.mean(dist.entropy())
+    loss = surrogate + cfg.value_coef * jnp.sum(value_losses) - cfg.entropy_coef * entropy
+    metrics = {"policy_loss": surrogate, "entropy": entropy, "clip_fraction": clip_fraction,
+               "approx_kl": losses.approx_kl(log_prob, mb.log_prob)}
+    for name, v in zip(cfg.critic_names, value_losses):
+        metrics[f"value_loss/{name}"] = v
+    return loss, metrics
+
+
+def dynamics_loss(params: Params, history: jax.Array, target: jax.Array, key: jax.Array, cfg: LearnerConfig):
+    """L_DHA = MSE + contact_coef BCE + vae_beta KL + mode_entropy_coef H(p) (eqs. 8-9).
+
+    The mode is a straight-through categorical sample gating every mode's decoder output
+    (eq. 7; each mode decodes a sample of its own latent) and KL, so the automaton learns
+    which mode's VAE predicts the next clean frame best. ``mode_balance_coef`` (off in the
+    paper) adds log K - H(batch-mean p), which keeps every mode in use.
+    """
+    mode_key, z_key = jax.random.split(key)
+    logits = apply_network(params, cfg, "mode_logits", history)
+    onehot = sample_mode(logits, mode_key, cfg.gumbel_tau)
+    mu, logvar = apply_network(params, cfg, "encode", history)
+    frame_k, contact_k = apply_network(params, cfg, "decode", reparameterise(z_key, mu, logvar))
+    mse, bce = reconstruction_terms(select_mode(onehot, frame_k), select_mode(onehot, contact_k),
+                                    target, params.obs_spec.dynamics)
+    kl = select_mode(onehot, gaussian_kl(mu, logvar)[..., None])[..., 0]
+    entropy = mode_entropy(logits)
+    mse, bce, kl, entropy = (jnp.mean(x) for x in (mse, bce, kl, entropy))
+    loss = mse + cfg.contact_coef * bce + cfg.vae_beta * kl + cfg.mode_entropy_coef * entropy
+    if cfg.mode_balance_coef:
+        loss = loss + cfg.mode_balance_coef * mode_imbalance(logits)
+    usage = jnp.mean(greedy_mode(logits).reshape(-1, cfg.num_modes), axis=0)
+    metrics = {"dynamics/mse": mse, "dynamics/bce": bce, "dynamics/kl": kl, "mode_entropy": entropy}
+    for i in range(cfg.num_modes):
+        metrics[f"mode_usage/{i}"] = usage[i]
+    return loss, metrics
+
+
+def mode_imbalance(logits: jax.Array) -> jax.Array:
+    """log K - H(mean p over the batch): 0 when the modes are used equally on average."""
+    mean_p = jnp.mean(jax.nn.softmax(logits, axis=-1).reshape(-1, logits.shape[-1]), axis=0)
+    return jnp.log(logits.shape[-1]) + jnp.sum(mean_p * jnp.log(mean_p + 1e-12))
+
+
+def _apply_updates(network_params: dict, updates: dict) -> dict:
+    out = dict(network_params)
+    for k, u in updates.items():
+        out[k] = optax.apply_updates(out[k], u)
+    return out
+
+
+def minibatch_step(carry, mb_and_key, cfg: LearnerConfig, axis_name: Optional[str]):
+    """One PPO step and one dynamics step from the same parameters (module docstring)."""
+    params, opt_state, lr = carry
+    mb, key = mb_and_key
+    with jax.named_scope("ppo_grad"):
+        ppo_grads, ppo_metrics = jax.grad(ppo_loss, has_aux=True)(params, mb, cfg)
+    with jax.named_scope("dynamics_grad"):
+        dyn_grads, dyn_metrics = jax.grad(dynamics_loss, has_aux=True)(
+            params, mb.obs["actor"], mb.next_dynamics, key, cfg)
+    ppo_grads = losses.pmean(param_groups(ppo_grads.network, PPO_GROUPS), axis_name)
+    dyn_grads = losses.pmean(param_groups(dyn_grads.network, DYNAMICS_GROUPS), axis_name)
+    metrics = losses.pmean({**ppo_metrics, **dyn_metrics}, axis_name)
+    with jax.named_scope("optimizer"):
+        if cfg.lr_schedule == "adaptive":
+            lr = losses.adaptive_lr(lr, metrics["approx_kl"], cfg.desired_kl, cfg.lr_factor, cfg.lr_min,
+                                    cfg.lr_max)
+        ppo_updates, ppo_state = ppo_tx(cfg).update(ppo_grads, opt_state["ppo"])
+        ppo_updates = jax.tree.map(lambda u: -lr * u, ppo_updates)
+        dyn_updates, dyn_state = dynamics_tx(cfg).update(dyn_grads, opt_state["dynamics"])
+        network_params = _apply_updates(_apply_updates(params.network, ppo_updates), dyn_updates)
+    params = params.replace(network=network_params)
+    metrics["lr"] = lr
+    return (params, {"ppo": ppo_state, "dynamics": dyn_state}, lr), metrics
+
+
+def _flatten(x: jax.Array) -> jax.Array:
+    return x.reshape((-1,) + x.shape[2:])
+
+
+def prepare_samples(params: Params, batch: Transition, cfg: LearnerConfig, axis_name: Optional[str] = None):
+    """GAE per group, normalised and weighted advantages, flattened to M = T x N samples."""
+    g = cfg.num_critics
+    adv, returns = gae(merge_rewards(batch.reward, cfg), batch.value[..., :g], batch.done, batch.truncation,
+                       batch.bootstrap_value[..., :g], batch.last_value[..., :g], cfg.gamma, cfg.lam)
+    adv = losses.normalise_advantages(adv, cfg.adv_eps, axis_name)
+    if batch.mode is None:
+        mode = jnp.argmax(apply_network(params, cfg, "mode_logits", batch.obs["actor"]), axis=-1)
+    else:
+        mode = batch.mode
+    samples = Minibatch(
+        obs=batch.obs, action=batch.action, log_prob=batch.log_prob, value=batch.value[..., :g],
+        returns=returns, advantage=losses.combine_advantages(adv, advantage_weights(cfg)),
+        next_dynamics=batch.next_dynamics, mode=mode.astype(jnp.int32))
+    return jax.tree.map(_flatten, samples)
+
+
+def update(ls: LearnerState, batch: Transition, key: jax.Array, cfg: LearnerConfig,
+           axis_name: Optional[str] = None):
+    """num_epochs x num_minibatches PPO + dynamics steps on one rollout; returns (ls, metrics).
+
+    Pure and jit-able (lax.scan over epochs and minibatches, shuffled from ``key``). Metrics
+    are means over all minibatch steps, except ``lr`` (the final learning rate).
+    """
+    with jax.named_scope("prepare_samples"):
+        samples = prepare_samples(ls.params, batch, cfg, axis_name)
+    m = samples.action.shape[0]
+    if m % cfg.num_minibatches:
+        raise ValueError(f"batch size {m} (T x N) is not divisible by num_minibatches {cfg.num_minibatches}")
+    size = m // cfg.num_minibatches
+
+    def epoch(carry, epoch_key):
+        perm_key, step_key = jax.random.split(epoch_key)
+        perm = jax.random.permutation(perm_key, m)
+        mbs = jax.tree.map(lambda x: x[perm].reshape((cfg.num_minibatches, size) + x.shape[1:]), samples)
+        keys = jax.random.split(step_key, cfg.num_minibatches)
+        return jax.lax.scan(lambda c, x: minibatch_step(c, x, cfg, axis_name), carry, (mbs, keys))
+
+    carry = (ls.params, ls.opt_state, ls.lr)
+    (params, opt_state, lr), metrics = jax.lax.scan(epoch, carry, jax.random.split(key, cfg.num_epochs))
+    metrics = jax.tree.map(jnp.mean, metrics)
+    metrics["lr"] = lr
+    return LearnerState(params, opt_state, lr, ls.step + 1), metrics
+
