@@ -34,28 +34,25 @@ cycles. Bad input prints one ``error: ...`` line and exits with status 2.
 
 import argparse
 import functools
-import json
 import sys
 import time
-from pathlib import Path
 
 import jax
 import numpy as np
 
-from dhal_jax.config_utils import ConfigError, OneLineParser, check, replace_checked
+from dhal_jax.cli import (DEFAULT_COMMAND, base_parser, json_main, load_skateboard_policy, parse_command,
+                          parse_env_overrides)
+from dhal_jax.config_utils import check, replace_checked
 from dhal_jax.envs import robot
 from dhal_jax.envs.termination import CAUSES
 
 SCENARIOS = ("ceramic", "carpet", "disturbance", "slope", "step", "uneven")
-DEFAULT_COMMAND = (1.0, 0.0)
 SUCCESS_DISTANCE = 5.0      # m (paper: "more than 5 meters")
 MIN_HOLD_STEPS = 5          # a board state counts once held this many control steps (0.1 s)
 FL = robot.LEGS.index("FL")
 RIGHT_FEET = [robot.LEGS.index("FR"), robot.LEGS.index("RR")]
 #: Names of the last axis of a rollout's ``failure_causes`` (``rollout.FAILURE_METRICS``).
 FALL_CAUSES = CAUSES + ("non_finite",)
-
-SHIPPED_POLICY = Path(__file__).resolve().parent / "assets" / "policy"
 
 _SCENARIO_OVERRIDES = {
     "ceramic": {},
@@ -67,17 +64,6 @@ _SCENARIO_OVERRIDES = {
     "step": dict(scene="step"),
     "uneven": dict(scene="uneven"),
 }
-
-
-def parse_command(text: str) -> tuple:
-    """``"vx,yaw"`` -> (vx, yaw) floats; ConfigError naming the problem."""
-    parts = text.split(",")
-    try:
-        values = tuple(float(p) for p in parts)
-    except ValueError:
-        values = ()
-    check(len(values) == 2, f"--command must be 'vx,yaw' (two numbers), got {text!r}")
-    return values
 
 
 def scenario_config(base, scenario: str, seconds=None, cycle_period=None, command=DEFAULT_COMMAND):
@@ -96,22 +82,6 @@ def scenario_config(base, scenario: str, seconds=None, cycle_period=None, comman
         overrides.update(randomize_mass=False, randomize_com=False, randomize_motor_strength=False,
                          randomize_delay=False)
     return replace_checked(base, **overrides)
-
-
-def parse_env_overrides(items, base):
-    """``["env.rewards.lin_vel=2", "env.sim_dt=0.01"]`` -> the EnvConfig ``base`` with those
-    values (ConfigError naming a bad key, value or prefix)."""
-    from dhal_jax.config import apply_overrides, parse_overrides
-
-    overrides = parse_overrides(items)
-    for key in overrides:
-        check(key.startswith("env."), f"only env.KEY=VALUE overrides apply here, got {key!r}")
-    return apply_overrides(base, {k[len("env."):]: v for k, v in overrides.items()})
-
-
-def nominal(env_config):
-    """``env_config`` without domain randomisation (``--nominal``)."""
-    return replace_checked(env_config, randomize=False)
 
 
 def alive_mask(done: np.ndarray) -> np.ndarray:
@@ -235,20 +205,6 @@ def scenario_list(name: str) -> tuple:
     return (name,)
 
 
-def base_parser(prog: str, description: str) -> argparse.ArgumentParser:
-    """Options shared by eval, play and sim2sim: --seed, --cycle-period, --command."""
-    p = OneLineParser(prog=prog, description=description)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--cycle-period", type=float, default=None,
-                   help="T of the phase signal in s (default: the training value)")
-    p.add_argument("--command", default=",".join(str(c) for c in DEFAULT_COMMAND), help="vx,yaw")
-    p.add_argument("--nominal", action="store_true",
-                   help="no domain randomisation (default: the training config's)")
-    p.add_argument("--checkpoint", default=None,
-                   help="run dir or checkpoint dir (default: the shipped policy)")
-    return p
-
-
 def parser(prog: str = "python -m dhal_jax.eval") -> argparse.ArgumentParser:
     p = base_parser(prog, "Evaluate a policy in the paper's scenarios (see the module docstring).")
     p.add_argument("--scenario", default="all", help=f"one of {', '.join(SCENARIOS)} or all")
@@ -258,57 +214,6 @@ def parser(prog: str = "python -m dhal_jax.eval") -> argparse.ArgumentParser:
     p.add_argument("overrides", nargs="*", metavar="env.KEY=VALUE",
                    help="change the policy's env config, e.g. env.sim_dt=0.01 env.decimation=2")
     return p
-
-
-def load_skateboard_policy(path=None, nominal_env: bool = False):
-    """``load_policy(path)`` (default: the shipped policy); ConfigError unless it is a
-    skateboard policy. ``nominal_env`` drops the env config's domain randomisation."""
-    from dhal_jax.io.checkpoints import load_policy
-
-    if path is None:
-        check(SHIPPED_POLICY.exists(), "no shipped policy in dhal_jax/assets/policy; pass --checkpoint")
-        path = SHIPPED_POLICY
-    policy = load_policy(path)
-    check(policy.env_name == "skateboard",
-          f"{path} holds a policy for env {policy.env_name!r}; the tools need a skateboard policy")
-    return policy._replace(env_config=nominal(policy.env_config)) if nominal_env else policy
-
-
-def cli_errors():
-    """Exception types that the CLIs turn into one ``error:`` line (exit status 2)."""
-    from dhal_jax.io.checkpoints import CheckpointError
-
-    return (ConfigError, CheckpointError, ValueError, KeyError, OSError)
-
-
-def print_error(err: Exception) -> int:
-    """Print ``error: <first line>`` to stderr; returns the exit status 2."""
-    text = str(err).strip()
-    print(f"error: {text.splitlines()[0] if text else type(err).__name__}", file=sys.stderr)
-    return 2
-
-
-def write_json(results: dict, out) -> None:
-    """Print ``results`` as JSON and write them to ``out`` (if given)."""
-    text = json.dumps(results, indent=2)
-    print(text)
-    if out:
-        path = Path(out)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text + "\n")
-
-
-def json_main(argv, arg_parser, compute) -> int:
-    """Parse ``argv`` with ``arg_parser``, run ``compute(args)`` and print the JSON it returns
-    (and write it to ``args.out``); bad input prints one line and returns 2. The frame of
-    every JSON tool (eval, sim2sim, the experiments)."""
-    try:
-        args = arg_parser.parse_args(argv)
-        results = compute(args)
-    except cli_errors() as err:
-        return print_error(err)
-    write_json(results, args.out)
-    return 0
 
 
 def evaluate_scenarios(args, evaluate_fn) -> dict:

@@ -183,7 +183,7 @@ def numpy_policy(npz_path):
 
 
 def main(argv=None) -> int:
-    from dhal_jax.eval import cli_errors, load_skateboard_policy, print_error
+    from dhal_jax.cli import cli_errors, load_skateboard_policy, print_error
 
     parser = OneLineParser(prog="python -m dhal_jax.export", description=__doc__.split("\n")[0])
     parser.add_argument("--checkpoint", default=None, help="run dir or checkpoint dir (default: the shipped policy)")

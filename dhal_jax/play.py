@@ -18,9 +18,9 @@ from pathlib import Path
 
 import jax
 
-from dhal_jax.eval import (DEFAULT_COMMAND, SCENARIOS, base_parser, cli_errors,
-                           load_skateboard_policy, parse_command, print_error, scenario_config,
-                           summarize)
+from dhal_jax.cli import (DEFAULT_COMMAND, base_parser, cli_errors, load_skateboard_policy, parse_command,
+                          print_error)
+from dhal_jax.eval import SCENARIOS, scenario_config, summarize
 from dhal_jax.io import plots
 from dhal_jax.io.mcap_log import scene_boxes, write_rollout_mcap
 from dhal_jax.io.video import RenderError, select_gl_backend, write_rollout_video

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from dhal_jax.cli import DEFAULT_COMMAND
 from dhal_jax.envs import robot
 from dhal_jax.envs.commands import sample_command
 from dhal_jax.envs.contacts import contacts_init, detect_contacts
@@ -32,7 +33,7 @@ from dhal_jax.envs.sim import SceneIndex, load_scene
 from dhal_jax.envs.skateboard import RESET_KEYS
 from dhal_jax.envs.termination import CAUSES, termination_causes
 from dhal_jax.envs.types import SimFrame
-from dhal_jax.eval import DEFAULT_COMMAND, check_episodes, parser, run_cli, scenario_config, summarize
+from dhal_jax.eval import check_episodes, parser, run_cli, scenario_config, summarize
 from dhal_jax.learner import act
 
 

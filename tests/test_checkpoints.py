@@ -124,7 +124,7 @@ def test_corrupt_policy_arrays_give_one_line_at_exit_too(runs):
     for f in (run_dir / "checkpoints" / "4" / "policy").rglob("*"):
         if f.is_file() and f.parent.name == "d":
             f.write_bytes(b"garbage")
-    code = ("import sys; from dhal_jax.eval import cli_errors, print_error\n"
+    code = ("import sys; from dhal_jax.cli import cli_errors, print_error\n"
             "from dhal_jax.io.checkpoints import load_policy\n"
             "try: load_policy(sys.argv[1])\n"
             "except cli_errors() as e: sys.exit(print_error(e))")

@@ -9,6 +9,8 @@ import pytest
 
 from dhal_jax import eval as ev
 from dhal_jax import sim2sim
+from dhal_jax.cli import nominal, parse_command, parse_env_overrides
+from dhal_jax.config_utils import ConfigError
 from dhal_jax.envs.config import EnvConfig
 from dhal_jax.envs.randomization import nominal_dr
 from dhal_jax.rollout import cached_env, run_episodes, run_rollout
@@ -103,21 +105,21 @@ def test_scenario_configs():
     base = EnvConfig()
     ceramic = ev.scenario_config(base, "ceramic", 3.0, 2.5, (0.8, 0.1))
     assert ceramic.randomize == base.randomize and not ceramic.push_robots and ceramic.obs_noise
-    assert not ev.scenario_config(ev.nominal(base), "ceramic").randomize
+    assert not ev.scenario_config(nominal(base), "ceramic").randomize
     assert ceramic.cmd_vx_range == (0.8, 0.8) and ceramic.cmd_yaw_range == (0.1, 0.1)
     assert ceramic.cycle_period_s == 2.5 and ceramic.episode_steps == 150
     carpet = ev.scenario_config(base, "carpet")
     assert carpet.randomize and carpet.friction_range == (2.0, 2.0)
     assert carpet.rolling_force_range == (10.0, 10.0) and carpet.randomize_mass == base.randomize_mass
-    nominal_carpet = ev.scenario_config(ev.nominal(base), "carpet")   # only friction and rolling
+    nominal_carpet = ev.scenario_config(nominal(base), "carpet")   # only friction and rolling
     assert nominal_carpet.randomize and not nominal_carpet.randomize_mass
     assert carpet.rolling_friction and carpet.rolling_sign == -1.0
     assert ev.scenario_config(base, "disturbance").push_robots
     assert ev.scenario_config(base, "uneven").scene == "uneven"
-    with pytest.raises(ev.ConfigError, match="unknown scenario 'ice'"):
+    with pytest.raises(ConfigError, match="unknown scenario 'ice'"):
         ev.scenario_config(base, "ice")
-    with pytest.raises(ev.ConfigError, match="--command"):
-        ev.parse_command("1.0")
+    with pytest.raises(ConfigError, match="--command"):
+        parse_command("1.0")
 
 
 @pytest.fixture(scope="module")
@@ -174,7 +176,7 @@ def test_cli_bad_input_is_one_line(argv, message, capsys):
 
 
 def test_env_overrides(policy, tmp_path, capsys):
-    cfg = ev.parse_env_overrides(["env.sim_dt=0.01", "env.decimation=2", "env.rewards.lin_vel=2"],
+    cfg = parse_env_overrides(["env.sim_dt=0.01", "env.decimation=2", "env.rewards.lin_vel=2"],
                                  EnvConfig())
     assert (cfg.sim_dt, cfg.decimation, cfg.rewards.lin_vel) == (0.01, 2, 2.0)
     assert cfg.control_dt == EnvConfig().control_dt

@@ -6,8 +6,9 @@ import jax
 import numpy as np
 import pytest
 
+from dhal_jax.cli import load_skateboard_policy
 from dhal_jax.config_utils import ConfigError
-from dhal_jax.eval import load_skateboard_policy, scenario_config, summarize
+from dhal_jax.eval import scenario_config, summarize
 from dhal_jax.experiments import mode_fit as mf
 from dhal_jax.rollout import cached_env, run_episodes
 

@@ -187,9 +187,9 @@ def test_rollout_records_are_aligned(played):
 
 
 def test_play_cli_errors(monkeypatch, tmp_path, capsys):
-    from dhal_jax import eval as ev, play
+    from dhal_jax import cli, play
 
-    monkeypatch.setattr(ev, "SHIPPED_POLICY", tmp_path / "no_policy")
+    monkeypatch.setattr(cli, "SHIPPED_POLICY", tmp_path / "no_policy")
     assert play.main(["--out", str(tmp_path / "out")]) == 2
     assert capsys.readouterr().err == "error: no shipped policy in dhal_jax/assets/policy; pass --checkpoint\n"
     assert play.main(["--checkpoint", str(tmp_path), "--command", "fast"]) == 2

@@ -6,8 +6,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from dhal_jax.cli import load_skateboard_policy
 from dhal_jax.envs import robot
-from dhal_jax.eval import load_skateboard_policy, scenario_config
+from dhal_jax.eval import scenario_config
 from dhal_jax.experiments import push_probe as pp
 from dhal_jax.rollout import REWARD_TERMS, apply_push_override, cached_env, run_episodes
 

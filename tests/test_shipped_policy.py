@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from dhal_jax import eval as ev
+from dhal_jax.cli import load_skateboard_policy, nominal
 from dhal_jax.config_utils import replace_checked
 from dhal_jax.rollout import cached_env, run_rollout
 
@@ -21,8 +22,8 @@ EPISODES = 4
 
 @pytest.fixture(scope="module")
 def shipped_rollout():
-    policy = ev.load_skateboard_policy()
-    cfg = ev.scenario_config(ev.nominal(policy.env_config), "ceramic", seconds=SECONDS)
+    policy = load_skateboard_policy()
+    cfg = ev.scenario_config(nominal(policy.env_config), "ceramic", seconds=SECONDS)
     cfg = replace_checked(cfg, glide_reset_fraction=0.0)      # every env starts off the board
     env = cached_env("skateboard", cfg)
     initial, rec = run_rollout(env, policy.params, policy.learner_config, jax.random.PRNGKey(0),

@@ -12,8 +12,9 @@ import json
 import sys
 from pathlib import Path
 
+from dhal_jax.cli import print_error
 from dhal_jax.config_utils import ConfigError, OneLineParser, check
-from dhal_jax.eval import SCENARIOS, print_error
+from dhal_jax.eval import SCENARIOS
 
 #: Table III, "Ours" (real robot, success rate).
 PAPER_SUCCESS = dict(zip(SCENARIOS, (1.0, 1.0, 1.0, 0.8, 1.0, 0.6)))

@@ -41,9 +41,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from dhal_jax import learner
+from dhal_jax.cli import json_main, load_skateboard_policy
 from dhal_jax.config_utils import OneLineParser, check, parse_value, replace_checked
-from dhal_jax.eval import (alive_mask, json_main, load_skateboard_policy, scenario_config, summarize,
-                           support_states)
+from dhal_jax.eval import alive_mask, scenario_config, summarize, support_states
 from dhal_jax.experiments.slds import fit_dynamics
 from dhal_jax.rollout import cached_env, run_episodes
 

@@ -24,10 +24,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from dhal_jax.cli import parse_command, parse_env_overrides, print_error, write_json
 from dhal_jax.config_utils import ConfigError, OneLineParser, check, fields_dict, replace_checked
 from dhal_jax.envs import make, robot
 from dhal_jax.envs.config import EnvConfig
-from dhal_jax.eval import parse_command, parse_env_overrides, print_error, write_json
 
 #: pose -> (glide_reset_fraction selecting its keyframe at reset, joint targets held)
 POSES = {"glide": (1.0, robot.GLIDE_POSE), "push": (0.0, robot.DEFAULT_POSE)}

@@ -22,11 +22,11 @@ import sys
 import jax
 import numpy as np
 
+from dhal_jax.cli import (DEFAULT_COMMAND, json_main, load_skateboard_policy, parse_command,
+                          parse_env_overrides)
 from dhal_jax.config_utils import OneLineParser, check
 from dhal_jax.envs import robot
-from dhal_jax.eval import (DEFAULT_COMMAND, RIGHT_FEET, alive_mask, check_episodes,
-                           json_main, load_skateboard_policy, parse_command, parse_env_overrides,
-                           scenario_config, summarize)
+from dhal_jax.eval import RIGHT_FEET, alive_mask, check_episodes, scenario_config, summarize
 from dhal_jax.experiments.pose_rewards import hold_action
 from dhal_jax.rollout import REWARD_TERMS, PushOverride, cached_env, run_episodes
 

@@ -24,8 +24,9 @@ import sys
 import mujoco
 import numpy as np
 
+from dhal_jax.cli import json_main
 from dhal_jax.envs.mjx_quiet import mjx
-from dhal_jax.eval import evaluate_scenarios, json_main, parser
+from dhal_jax.eval import evaluate_scenarios, parser
 from dhal_jax.sim2sim import evaluate_c
 
 BATCHES = (4096, 8192)
