@@ -189,7 +189,7 @@ class OnnxPolicy:
 
 def main(argv=None) -> int:
     configure_process()     # XLA flags, before JAX starts a backend
-    from dhal_jax.eval import cli_errors, load_skateboard_policy, print_error
+    from dhal_jax.cli import cli_errors, load_skateboard_policy, print_error
 
     parser = OneLineParser(prog="python -m dhal_jax.export", description=__doc__.split("\n")[0])
     parser.add_argument("--checkpoint", default=None, help="run dir or checkpoint dir (default: the shipped policy)")

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from dhal_jax import export
-from dhal_jax.eval import load_skateboard_policy, scenario_config
+from dhal_jax.cli import load_skateboard_policy
+from dhal_jax.eval import scenario_config
 from dhal_jax.learner import LearnerConfig, act, small_config
 from dhal_jax.rollout import cached_env, run_episodes
 from rollout_fakes import fresh_params, save_fake_checkpoint

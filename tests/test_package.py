@@ -13,7 +13,7 @@ from dhal_jax import resources, runtime
 ROOT = Path(__file__).resolve().parent.parent
 TOOLS = ("train", "play", "eval", "sim2sim", "export", "bench", "experiments.mode_fit",
          "experiments.pose_rewards", "experiments.push_probe", "experiments.slds",
-         "experiments.solver_niter")
+         "experiments.solver_niter", "experiments.criteria_stats")
 
 #: jax and mujoco set variables of their own on import (TF_CPP_MIN_LOG_LEVEL,
 #: PYOPENGL_PLATFORM under MUJOCO_GL): the probe imports them before it looks.

@@ -77,7 +77,7 @@ import dhal_jax
 from dhal_jax import resources
 from dhal_jax.envs.config import SCENES
 from dhal_jax.envs.sim import scene_path
-from dhal_jax.eval import load_skateboard_policy
+from dhal_jax.cli import load_skateboard_policy
 loaded = {s: mujoco.MjModel.from_xml_path(str(scene_path(s))).nbody for s in SCENES}
 mains = [ep.load() for ep in metadata.distribution("dhal_jax").entry_points if ep.group == "console_scripts"]
 print(json.dumps({"package": dhal_jax.__file__, "mjcf": str(resources.mjcf_dir()),

@@ -20,9 +20,10 @@ import jax
 import numpy as np
 
 from dhal_jax import criteria
-from dhal_jax.eval import (alive_mask, base_parser, check_episodes, episode_metrics, json_main,
-                           load_skateboard_policy, parse_command, scenario_list, scenario_config)
+from dhal_jax.cli import base_parser, json_main, load_skateboard_policy, parse_command
+from dhal_jax.eval import alive_mask, check_episodes, episode_metrics, scenario_config, scenario_list
 from dhal_jax.rollout import cached_env, run_episodes
+from dhal_jax.runtime import configure_process
 
 DEFAULT_SCENARIOS = "ceramic,disturbance,slope,step,uneven"
 #: The stretch before a failure termination reported apart from the rides (s).
@@ -98,6 +99,7 @@ def parser():
 
 
 def main(argv=None) -> int:
+    configure_process()     # XLA flags, before JAX starts a backend
     return json_main(argv, parser(), measure)
 
 

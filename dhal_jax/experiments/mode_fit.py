@@ -41,9 +41,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from dhal_jax import learner
+from dhal_jax.cli import json_main, load_skateboard_policy
 from dhal_jax.config_utils import OneLineParser, check, parse_value, replace_checked
-from dhal_jax.eval import (alive_mask, json_main, load_skateboard_policy, scenario_config, summarize,
-                           support_states)
+from dhal_jax.eval import alive_mask, scenario_config, summarize, support_states
 from dhal_jax.experiments.slds import fit_dynamics
 from dhal_jax.rollout import cached_env, run_episodes
 from dhal_jax.runtime import configure_process
@@ -107,7 +107,7 @@ def start_params(start: str, policy, lcfg, key) -> learner.Params:
 def fit_variant(params, lcfg, hist, target, steps: int, batch: int, seed: int):
     """``params`` fitted to the data with one variant's settings (jitted per config)."""
     fn = jax.jit(fit_dynamics, static_argnums=(4, 5, 6, 7))
-    return fn(params, jax.random.key(seed), hist, target, lcfg, steps, batch, learner._dynamics_tx(lcfg))
+    return fn(params, jax.random.key(seed), hist, target, lcfg, steps, batch, learner.dynamics_tx(lcfg))
 
 
 def evaluate_fit(params, lcfg, initial, rec) -> dict:
