@@ -2,7 +2,7 @@
   Unitree Go1 (primitive geoms only) carrying the skateboard under its FL foot.
 
   Masses, inertias, link offsets, joint limits and efforts from the reference URDF
-  (DHAL_FACTS.md "Robot"): trunk 6.204 kg, hip 0.591, thigh 0.92, calf 0.136 + foot 0.06
+  (the authors' released Go1 URDF): trunk 6.204 kg, hip 0.591, thigh 0.92, calf 0.136 + foot 0.06
   (merged into the calf body), thigh and calf 0.213 m, foot spheres r 0.02.
   Joint order of the actuators = dhal_jax.envs.robot.JOINT_NAMES (FR, FL, RR, RL x hip,
   thigh, calf). The qpos/qvel addresses of the legs are NOT contiguous (the board's joints sit

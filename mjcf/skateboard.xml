@@ -10,7 +10,7 @@
   (dhal_jax.envs.robot.TARGET_OFFSETS). The deck top is at z = -0.02 (a foot sphere of
   r 0.02 centred on a marker touches it); wheel bottoms at z = -0.125.
 
-  Figures (DHAL_FACTS.md, reference URDF): deck collision box 0.75 x 0.25 x 0.02 m, 1 kg;
+  Figures (the authors' released skateboard URDF): deck collision box 0.75 x 0.25 x 0.02 m, 1 kg;
   trucks 0.485 m apart, pure roll hinges (range +-0.05 rad, 0.5 kg), held at 0 by a joint
   spring (stiffness 100 N m/rad, damping 10: the reference's PD "spring"); wheels r 0.03,
   0.2 kg, track 0.2 m, 0.07 m below the truck, passive hinges. Wheels are spheres (MJX

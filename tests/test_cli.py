@@ -83,8 +83,8 @@ def test_print_config_shows_the_resolved_config_and_writes_nothing(tmp_path, cap
 
 
 def test_bench_train_reports_rates(capsys, monkeypatch):
-    """Also trains with the bfloat16 networks (train_speed.sh's bf16 variants); the JSON names
-    the XLA flags it ran with (train_speed.sh's `graphs` part is one)."""
+    """Also trains with the bfloat16 networks (the `bf16` benchmark variant); the JSON names
+    the XLA flags it ran with (the `graphs` benchmark variant sets one)."""
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_enable_fast_math=false")
     assert bench.main(["train", "--preset", "toy", "--iterations", "2", "learner.compute_dtype=bfloat16"]) == 0
     result = json.loads(capsys.readouterr().out)

@@ -1,4 +1,4 @@
-"""The offline automaton fit (docs/training.md, session 12): variants, scores, recorded histories."""
+"""The offline automaton fit (docs/training.md): variants, scores, recorded histories."""
 
 import json
 

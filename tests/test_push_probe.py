@@ -1,4 +1,4 @@
-"""The push probe (docs/training.md, session 7): scripted push-phase joint targets on a policy."""
+"""The push probe (docs/training.md): scripted push-phase joint targets on a policy."""
 
 import json
 

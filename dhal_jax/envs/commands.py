@@ -1,4 +1,4 @@
-"""Velocity commands (reference implementation; DHAL_FACTS.md "Timing and episodes").
+"""Velocity commands (as in the authors' released implementation; the paper is silent).
 
 A command is ``(vx, vy, yaw_rate)``: vx ~ U(cmd_vx_range), vy = 0, yaw_rate ~ U(cmd_yaw_range);
 components with ``|.| <= cmd_deadband`` are set to 0, so small commands mean "stand still".

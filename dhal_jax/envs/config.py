@@ -1,7 +1,7 @@
 """Configuration of the skateboard world (paper Sec. III-C, Table II, appendix tables).
 
-Defaults follow the reference implementation where the paper is silent; where the two
-disagree, the choice is a field here (see ``shared/reference/DHAL_FACTS.md``).
+Defaults follow the authors' released implementation where the paper is silent; where the
+two disagree, the choice is a field here (its comment names both values).
 """
 
 import dataclasses

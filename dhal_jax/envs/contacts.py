@@ -1,4 +1,4 @@
-"""Contact detection (paper appendix "Contact Detection"; DHAL_FACTS.md "Skateboard").
+"""Contact detection (paper appendix "Contact Detection").
 
 The paper combines the relative position error with the contact force because simulated
 foot-deck forces are unreliable. Our rule, per foot, with ``d`` the foot-to-marker offset

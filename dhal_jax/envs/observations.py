@@ -1,6 +1,6 @@
 """Actor frame, clean frame, history and the privileged critic observation.
 
-Actor frame (48, docs/architecture.md; DHAL_FACTS.md "Observations"), slices in ``FRAME_SLICES``:
+Actor frame (48, paper Sec. III-C and appendix; docs/architecture.md), slices in ``FRAME_SLICES``:
 
     roll, pitch (2) | base ang vel x0.25 (3) | projected gravity (3) |
     command vx, vy, yaw x(2, 2, 0.25) (3) | q - q_default (12) | qdot x0.05 (12) |

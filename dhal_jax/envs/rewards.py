@@ -32,7 +32,7 @@ where the push keyframe puts it) and d_z its height above flat ground. It leaves
 direction (deck x) free and gives a dense pull towards the stance that the sparse contact
 terms pay for only once it is reached. ``push/joint_pos`` (``env.rewards.push_joint_pos``,
 weight 0) is the push-phase mirror of glide/joint_pos: exp(-sum (q - q_default)^2) over all 12
-joints, q_default being the push pose (DHAL_FACTS: the default pose *is* the push pose, to
+joints, q_default being the push pose (the default pose *is* the push pose, to
 which the paper's push/hip_pos already pulls the hips); it pulls the whole body - right legs
 extended to the ground, left legs crouched on the deck - towards the stance at once.
 """

@@ -1,7 +1,7 @@
 """Go1 and skateboard constants shared by the world, the rewards and the tools.
 
-Numbers from the reference implementation (``shared/reference/DHAL_FACTS.md``) and the paper
-(Sec. III-C, Table II). Joint order everywhere is the reference's: FR, FL, RR, RL legs, each
+Numbers from the paper (Sec. III-C, Table II) and, where it is silent, the authors' released
+implementation. Joint order everywhere is the reference's: FR, FL, RR, RL legs, each
 hip, thigh, calf.
 """
 

@@ -1,4 +1,4 @@
-"""Failure termination (reference implementation; DHAL_FACTS.md "Timing and episodes").
+"""Failure termination (as in the authors' released implementation; the paper is silent).
 
 An episode fails when the trunk's |roll| or |pitch| exceeds ``max_trunk_tilt``, the deck's
 |roll| or |pitch| exceeds ``max_board_tilt``, or the trunk and deck headings differ by more

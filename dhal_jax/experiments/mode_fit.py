@@ -26,7 +26,7 @@ every backend, unless it sets ``compute_dtype``); settings are
 (Adam at ``dynamics_lr``, global-norm clip). Bad input prints one ``error: ...`` line and exits
 with status 2.
 
-Measured on the ``paper8`` policy (docs/training.md, session 12; CPU): its own automaton holds
+Measured on the ``paper8`` policy (docs/training.md, "What we learned training DHAL"; CPU): its own automaton holds
 93 % of glide steps in one mode and 91 % of push steps too (mode 0 unused); continued on its
 data with the paper's settings it stays there (95 % / 90 %), with ``mode_balance_coef=0.1`` it
 moves the ground-support steps out of the glide mode within 1,500 steps (89 % of glide steps

@@ -1,6 +1,6 @@
 """What a scripted change to a policy's push does to the reward and to the paper's success.
 
-The diagnosis of runs ``paper5``/``paper6`` (docs/training.md, session 7): the shipped policy
+The diagnosis of runs ``paper5``/``paper6`` (docs/training.md, "What we learned training DHAL"): the shipped policy
 strokes with RR alone and never reaches the two-leg pushing stance, whatever the stance
 reward pays. This experiment plays the policy deterministically and, in every push-phase
 step, replaces the actions of chosen legs by fixed joint targets (a *variant*), then reports
