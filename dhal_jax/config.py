@@ -16,7 +16,7 @@ from dhal_jax.config_utils import ConfigError, check, fields_dict, parse_value, 
 
 #: Fields that may change when resuming a run (everything else must match the checkpoint).
 RESUMABLE = ("iterations", "chunk", "checkpoint_every", "keep_checkpoints", "tensorboard", "devices",
-             "checkpoint_env_state")
+             "checkpoint_env_state", "wandb_project")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,6 +40,7 @@ class TrainConfig:
     seed: int = 0
     devices: int = 1                # data-parallel devices (the CLI defaults to all local ones)
     tensorboard: bool = True
+    wandb_project: str = ""         # Weights & Biases project to log to ("" = off; the wandb extra)
     env: Any = None                 # the env's config (EnvConfig, or ToyConfig for toy envs)
     learner: Any = None             # LearnerConfig
 

@@ -101,8 +101,8 @@ def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=None, stop=None)
             if fresh:
                 ts = trainer.with_fresh_envs(ts)
         (run_dir / "config.json").write_text(config_json(cfg))
-        logger = MetricsLogger(run_dir, start_iteration=int(ts.iteration),
-                               tensorboard=cfg.tensorboard, stream=stream)
+        logger = MetricsLogger(run_dir, start_iteration=int(ts.iteration), tensorboard=cfg.tensorboard,
+                               stream=stream, wandb_project=cfg.wandb_project, config=to_dict(cfg))
         try:
             return _train_loop(trainer, ckpt, logger, ts, cfg, resumed=resume, stop=stop)
         finally:
