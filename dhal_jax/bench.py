@@ -213,7 +213,8 @@ def bench_profile(args) -> dict:
             "num_envs": cfg.num_envs, "num_steps": cfg.num_steps, "iterations": args.iterations,
             **_platform(), "iteration_s": iteration_s, "compile_s": compile_s,
             "kernel_s_per_iteration": result["total_s"], "trace_lines_s": {k: v / 1e9 for k, v in lines.items()},
-            "unlabelled_ops": result["unlabelled_ops"], "trace_dir": args.trace_dir, "scopes": result["scopes"]}
+            "unlabelled_ops": result["unlabelled_ops"], "trace_dir": args.trace_dir,
+            "split": profiling.iteration_split(result["scopes"], result["total_s"]), "scopes": result["scopes"]}
 
 
 def add_profile_parser(sub) -> None:

@@ -27,7 +27,7 @@ import tempfile
 import jax
 
 #: Named scopes of the trainer (training.step.rollout_step, envs.skateboard, training.update).
-SCOPES = ("act", "env_step", "physics", "prepare_samples", "ppo_grad", "dynamics_grad", "optimizer")
+SCOPES = ("act", "env_step", "physics", "prepare_samples", "gae", "ppo_grad", "dynamics_grad", "optimizer")
 #: MJX's own named scopes (mujoco.mjx._src.forward).
 MJX_SCOPES = ("step", "forward", "fwd_position", "fwd_velocity", "fwd_actuation", "fwd_acceleration",
               "solve", "implicit", "euler")
@@ -186,3 +186,27 @@ def breakdown(times: dict, names: dict, per: float = 1.0) -> dict:
     return {"total_s": total / 1e9 / per,
             "scopes": {k: {"s": ns / 1e9 / per, "share": ns / total if total else 0.0} for k, ns in rows},
             "unlabelled_ops": sum(1 for op in times if op not in names)}
+
+
+#: The parts of one training iteration (paper Fig. 3): the scope labels each sums, and the
+#: labels it leaves out (counted by a finer part).
+SPLIT = {
+    "physics": (("env_step/physics",), ()),
+    "env_other": (("env_step",), ("env_step/physics",)),
+    "policy_forward": (("act",), ()),
+    "gae": (("prepare_samples/gae",), ()),
+    "ppo_epochs": (("ppo_grad", "optimizer", "prepare_samples"), ("prepare_samples/gae",)),
+    "dynamics_update": (("dynamics_grad",), ()),
+}
+
+
+def iteration_split(scopes: dict, total_s: float) -> dict:
+    """``breakdown``'s scopes grouped into the iteration's parts (``SPLIT``) plus ``other``:
+    seconds per iteration and share of the kernel total."""
+    out = {}
+    for part, (take, leave) in SPLIT.items():
+        seconds = sum(scopes.get(k, {"s": 0.0})["s"] for k in take)
+        seconds -= sum(scopes.get(k, {"s": 0.0})["s"] for k in leave)
+        out[part] = max(seconds, 0.0)
+    out["other"] = max(total_s - sum(out.values()), 0.0)
+    return {k: {"s": v, "share": v / total_s if total_s else 0.0} for k, v in out.items()}

@@ -70,3 +70,15 @@ def test_bench_profile_names_the_trainer_parts(capsys):
     assert result["iteration_s"] > 0 and result["kernel_s_per_iteration"] > 0
     for scope in ("act", "env_step", "ppo_grad", "dynamics_grad", "optimizer"):
         assert result["scopes"][scope]["s"] > 0, scope
+
+
+def test_iteration_split_groups_scopes_into_the_iterations_parts():
+    from dhal_jax.profiling import iteration_split
+    scopes = {"env_step": {"s": 5.0}, "env_step/physics": {"s": 4.0}, "act": {"s": 1.0},
+              "prepare_samples": {"s": 0.5}, "prepare_samples/gae": {"s": 0.2},
+              "ppo_grad": {"s": 2.0}, "optimizer": {"s": 0.3}, "dynamics_grad": {"s": 1.0}}
+    split = iteration_split(scopes, total_s=10.0)
+    seconds = {k: round(v["s"], 6) for k, v in split.items()}
+    assert seconds == {"physics": 4.0, "env_other": 1.0, "policy_forward": 1.0, "gae": 0.2,
+                       "ppo_epochs": 2.6, "dynamics_update": 1.0, "other": 0.2}
+    assert abs(sum(v["share"] for v in split.values()) - 1.0) < 1e-9
