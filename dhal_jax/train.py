@@ -2,7 +2,8 @@
 
 Usage::
 
-    python -m dhal_jax.train --preset paper                      # 4096 envs x 24 steps, MJX
+    python -m dhal_jax.train                                     # the recipe preset (the default)
+    python -m dhal_jax.train --preset paper                      # the paper's exact settings
     python -m dhal_jax.train --preset smoke iterations=4 env.randomize=false num_envs=8
     python -m dhal_jax.train --preset toy learner.num_modes=1 --out runs/toy-test
     python -m dhal_jax.train --resume runs/paper-20261213-201500 iterations=6000
@@ -41,7 +42,7 @@ from dhal_jax.runtime import configure_process
 
 def _parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="python -m dhal_jax.train", description="Train DHAL (see module docstring).")
-    p.add_argument("--preset", default=None, help=f"one of {', '.join(PRESETS)} (default paper)")
+    p.add_argument("--preset", default=None, help=f"one of {', '.join(PRESETS)} (default recipe)")
     p.add_argument("--out", default=None, help="new run directory (default runs/<preset>-<time>)")
     p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
     p.add_argument("--devices", type=int, default=None, help="data-parallel devices (default all local)")
@@ -78,7 +79,7 @@ def resolve_args(args: argparse.Namespace) -> tuple:
             check(key in RESUMABLE, f"cannot change {key!r} when resuming (allowed: {', '.join(RESUMABLE)})")
         cfg = apply_overrides(config_from_dict(saved), dict(overrides, devices=str(devices)))
         return cfg, run_dir, True
-    preset = args.preset or "paper"
+    preset = args.preset or "recipe"
     cfg = build_config(preset, overrides, devices=devices)
     run_dir = Path(args.out or f"runs/{preset}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}")
     check(not run_dir.exists(), f"{run_dir} already exists; pick another --out or use --resume")

@@ -1,0 +1,38 @@
+"""The recipe preset: train's default, the paper's method with its named departures, and a
+few iterations of it at tiny size."""
+
+import json
+
+from dhal_jax import train
+from dhal_jax.config import PRESETS, build_config
+
+
+def test_the_default_preset_is_the_recipe(capsys):
+    assert train.main(["--print-config"]) == 0
+    cfg = json.loads(capsys.readouterr().out)
+    assert cfg["preset"] == "recipe"
+    paper = build_config("paper")
+    assert cfg["num_envs"] * cfg["num_steps"] == paper.num_envs * paper.num_steps   # 98,304 per iteration
+    rewards = cfg["env"]["rewards"]
+    assert (rewards["push_feet_ground"], rewards["push_stance"], rewards["push_feet_distance"],
+            rewards["push_joint_pos"]) == (1.0, 1.0, 1.8, 1.2)
+    assert cfg["learner"]["mode_balance_coef"] == 0.1 and cfg["learner"]["compute_dtype"] == "bfloat16"
+    assert cfg["env"]["solver_ls_iterations"] == 4
+
+
+def test_the_recipe_departs_from_the_paper_only_in_named_fields():
+    paper, recipe = build_config("paper"), build_config("recipe")
+    changed_env = {k for k in PRESETS["recipe"]["env"]}
+    for field in ("sim_dt", "decimation", "solver_iterations", "cycle_period_s", "episode_length_s"):
+        assert field in changed_env or getattr(recipe.env, field) == getattr(paper.env, field)
+    assert recipe.learner.num_modes == paper.learner.num_modes == 3
+
+
+def test_the_recipe_trains_at_tiny_size(tmp_path):
+    run = tmp_path / "recipe"
+    assert train.main(["--out", str(run), "num_envs=4", "num_steps=4", "iterations=2", "chunk=2",
+                       "tensorboard=false"]) == 0
+    records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in records] == [0, 1]
+    assert all(r["reward/total"] == r["reward/total"] for r in records)          # finite, not NaN
+    assert json.loads((run / "config.json").read_text())["preset"] == "recipe"
