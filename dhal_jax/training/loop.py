@@ -82,11 +82,13 @@ class TrainingDiverged(RuntimeError):
     """A loss or reward became NaN/inf; the message names the iteration."""
 
 
-def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=None, stop=None) -> TrainState:
+def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=None, stop=None,
+        on_chunk=None) -> TrainState:
     """Train ``cfg`` in ``run_dir`` (new, or resumed from its latest checkpoint); progress
     lines go to ``stream`` (default stdout). ``stop`` (a ``GracefulStop``, or anything with a
     ``requested`` flag) ends the run after the chunk during which it was set, checkpointed.
-    Returns the final ``TrainState``."""
+    ``on_chunk(iteration, records)``, if given, is called after every chunk, once its records
+    are in ``metrics.jsonl`` (a notebook's live view). Returns the final ``TrainState``."""
     run_dir = Path(run_dir)
     trainer = get_trainer(cfg)
     if not resume:
@@ -104,7 +106,7 @@ def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=None, stop=None)
         logger = MetricsLogger(run_dir, start_iteration=int(ts.iteration),
                                tensorboard=cfg.tensorboard, stream=stream)
         try:
-            return _train_loop(trainer, ckpt, logger, ts, cfg, resumed=resume, stop=stop)
+            return _train_loop(trainer, ckpt, logger, ts, cfg, resumed=resume, stop=stop, on_chunk=on_chunk)
         finally:
             logger.close()
     finally:
@@ -138,7 +140,7 @@ class GracefulStop:
 
 
 def _train_loop(trainer: Trainer, ckpt: Checkpointer, logger: MetricsLogger, ts: TrainState,
-                cfg: TrainConfig, resumed: bool, stop=None) -> TrainState:
+                cfg: TrainConfig, resumed: bool, stop=None, on_chunk=None) -> TrainState:
     """Chunks until ``cfg.iterations`` or a ``stop`` request: log, check for NaN,
     checkpoint, print progress."""
     it = int(ts.iteration)
@@ -170,6 +172,8 @@ def _train_loop(trainer: Trainer, ckpt: Checkpointer, logger: MetricsLogger, ts:
         logger.progress(progress_line(it, cfg.iterations, it * cfg.steps_per_iteration,
                                       records[-1]["env_steps_per_s"], rewards, ep_len,
                                       rate.eta(cfg.iterations - it)))
+        if on_chunk is not None:
+            on_chunk(it, records)
         if stop is not None and stop.requested:
             break
     if last_saved != it:
