@@ -28,6 +28,10 @@ profiler trace (``dhal_jax.profiling``; on a GPU set ``XLA_FLAGS=--xla_gpu_enabl
 ``python -m dhal_jax.bench profile --preset smoke --iterations 1 num_envs=8 num_steps=4``
 (``--trace-dir DIR`` keeps the trace for TensorBoard or Perfetto).
 
+seeds: training env-steps/s of ``--seeds S`` seeds vmapped together (``training.seeds``, one
+compiled program) against one seed alone, in the same run:
+``python -m dhal_jax.bench seeds --preset recipe --seeds 4``.
+
 learner: seconds per learner minibatch step (random data of the preset's minibatch size, a
 scan of ``--repeats`` steps) for each ``--variant``, the first being the baseline:
 ``python -m dhal_jax.bench learner --variant learner.encoder_conv=xla --variant ''``.
@@ -155,11 +159,8 @@ def bench_train(args) -> dict:
     start = time.perf_counter()
     jax.block_until_ready(trainer.rollout_only(ts))
     rollout_s = time.perf_counter() - start
-    compile_s = trainer.compile_chunk(ts, args.iterations)
-    ts, _ = jax.block_until_ready(trainer.chunk(ts, args.iterations))   # warm-up
-    start = time.perf_counter()
-    ts, metrics = jax.block_until_ready(trainer.chunk(ts, args.iterations))
-    iteration_s = (time.perf_counter() - start) / args.iterations
+    chunk, metrics = _chunk_rate(trainer, ts, args.iterations, 1, cfg.steps_per_iteration)
+    compile_s, iteration_s = chunk["compile_s"], chunk["iteration_s"]
     stats = jax.local_devices()[0].memory_stats()
     memory = None if stats is None else {k: stats[k] for k in ("bytes_in_use", "peak_bytes_in_use",
                                                                 "bytes_limit") if k in stats}
@@ -188,6 +189,47 @@ def _add_chunk_parser(sub, name: str, help: str, iterations: int, run) -> argpar
 
 def add_train_parser(sub) -> None:
     _add_chunk_parser(sub, "train", "end-to-end training iterations/s of a preset", 3, bench_train)
+
+
+def _chunk_rate(runner, ts, iterations: int, seeds: int, steps: int) -> dict:
+    """Compile, warm up and time one ``iterations``-iteration chunk of ``runner`` (a Trainer or
+    SeedGroup) from ``ts``: ``({compile_s, iteration_s, env_steps_per_s of all its seeds},
+    the timed chunk's metrics)``."""
+    compile_s = runner.compile_chunk(ts, iterations)
+    ts, _ = jax.block_until_ready(runner.chunk(ts, iterations))   # warm-up
+    start = time.perf_counter()
+    _, metrics = jax.block_until_ready(runner.chunk(ts, iterations))
+    seconds = time.perf_counter() - start
+    return {"compile_s": compile_s, "iteration_s": seconds / iterations,
+            "env_steps_per_s": seeds * steps * iterations / seconds}, metrics
+
+
+def bench_seeds(args) -> dict:
+    """Training rate of ``--seeds`` seeds in one vmapped program against one seed, same run."""
+    from dhal_jax.config import build_config, parse_overrides
+    from dhal_jax.training.seeds import SeedGroup
+    from dhal_jax.training.step import Trainer
+
+    overrides = parse_overrides(args.overrides)
+    cfg = build_config(args.preset, overrides, devices=1)
+    steps = cfg.steps_per_iteration
+    trainer = Trainer(cfg)
+    one, _ = _chunk_rate(trainer, trainer.init_state(cfg.seed), args.iterations, 1, steps)
+    group = SeedGroup(cfg, args.seeds)
+    together, _ = _chunk_rate(group, group.init_state(range(args.seeds)), args.iterations, args.seeds, steps)
+    return {"benchmark": "seeds", "preset": cfg.preset, "overrides": overrides, "env": cfg.env_name,
+            "num_envs": cfg.num_envs, "num_steps": cfg.num_steps, "seeds": args.seeds,
+            "iterations": args.iterations, **_platform(), "one_seed": one, "seed_group": together,
+            "speedup": together["env_steps_per_s"] / one["env_steps_per_s"]}
+
+
+def add_seeds_parser(sub) -> None:
+    p = sub.add_parser("seeds", help="training env-steps/s of S seeds vmapped together vs one seed")
+    p.add_argument("--preset", default="recipe")
+    p.add_argument("--seeds", type=int, default=4, help="seeds trained together")
+    p.add_argument("--iterations", type=int, default=2, help="iterations per timed chunk")
+    p.add_argument("overrides", nargs="*", metavar="key=value", help="TrainConfig overrides")
+    p.set_defaults(run=bench_seeds)
 
 
 def bench_profile(args) -> dict:
@@ -333,6 +375,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_cost_parser(sub)
     add_learner_parser(sub)
     add_profile_parser(sub)
+    add_seeds_parser(sub)
     return parser
 
 
@@ -340,8 +383,8 @@ def main(argv=None) -> int:
     configure_process()     # XLA flags, before JAX starts a backend
     try:
         args = build_parser().parse_args(argv)
-        check(getattr(args, "iterations", 1) >= 1 and getattr(args, "repeats", 1) >= 1,
-              "--iterations and --repeats must be >= 1")
+        check(getattr(args, "iterations", 1) >= 1 and getattr(args, "repeats", 1) >= 1
+              and getattr(args, "seeds", 1) >= 1, "--iterations, --repeats and --seeds must be >= 1")
         check(all(v >= 1 for v in getattr(args, "envs", [1])) and getattr(args, "steps", 1) >= 1,
               "--envs and --steps must be >= 1")
         result = args.run(args)

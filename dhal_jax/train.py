@@ -8,6 +8,8 @@ Usage::
     python -m dhal_jax.train --resume runs/paper-20261213-201500 iterations=6000
     python -m dhal_jax.train --preset paper --devices 8          # data-parallel (parallel.py)
     python -m dhal_jax.train --preset paper num_envs=8192 --print-config   # resolved config only
+    python -m dhal_jax.train --preset recipe --seeds 0,1,2 --out runs/recipe   # runs/recipe/s0, s1, s2
+    python -m dhal_jax.train --resume runs/recipe iterations=3000              # the whole seed group
 
 ``key=value`` overrides address ``TrainConfig`` fields; dotted keys reach the nested env and
 learner configs (``env.scene=slope``, ``learner.num_modes=3``). ``--out DIR`` (default
@@ -21,21 +23,24 @@ last periodic checkpoint.
 
 A run directory holds ``config.json`` (resolved config), ``checkpoints/<iteration>/``
 (orbax, see ``io/checkpoints.py``), ``metrics.jsonl`` (one record per iteration; its keys
-are listed in ``training/loop.py``) and ``tb/`` (TensorBoard).
+are listed in ``training/loop.py``) and ``tb/`` (TensorBoard). ``--seeds LIST`` trains those
+seeds at once in one process, one compiled program for all (``training/seeds.py``), one run
+directory per seed (``OUT/s<seed>``, each readable and resumable on its own); ``--resume OUT``
+continues the whole group. A seed group runs on one device.
 """
 
 import argparse
-import json
+import dataclasses
 import sys
 import time
 from pathlib import Path
 
 from dhal_jax import parallel
-from dhal_jax.config import (PRESETS, RESUMABLE, apply_overrides, build_config, config_from_dict, config_json,
-                             parse_overrides)
+from dhal_jax.config import PRESETS, RESUMABLE, apply_overrides, build_config, config_json, parse_overrides
 from dhal_jax.config_utils import ConfigError, OneLineParser, check, parse_value
 from dhal_jax.io.checkpoints import CheckpointError
-from dhal_jax.training.loop import GracefulStop, TrainingDiverged, run
+from dhal_jax.training.loop import GracefulStop, TrainingDiverged, run, saved_config
+from dhal_jax.training.seeds import check_group, parse_seeds, run_seeds, seed_dirs
 from dhal_jax.runtime import configure_process
 
 
@@ -45,6 +50,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="new run directory (default runs/<preset>-<time>)")
     p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
     p.add_argument("--devices", type=int, default=None, help="data-parallel devices (default all local)")
+    p.add_argument("--seeds", default=None, metavar="LIST",
+                   help="train these seeds at once (e.g. 0,1,2), one run dir per seed: OUT/s<seed>")
     p.add_argument("--print-config", action="store_true",
                    help="print the resolved config (config.json's JSON) and exit; writes nothing")
     p.add_argument("overrides", nargs="*", metavar="key=value")
@@ -57,31 +64,36 @@ def resolve_cli(argv) -> tuple:
 
 
 def resolve_args(args: argparse.Namespace) -> tuple:
-    """``resolve_cli`` for arguments already parsed."""
+    """``resolve_cli`` for arguments already parsed. For a seed group (``--seeds``, or
+    ``--resume`` of a group's directory) ``cfg`` is the tuple of its seeds' configs and
+    ``run_dir`` the group's directory."""
     overrides = parse_overrides(args.overrides)
     requested = args.devices
     if "devices" in overrides:      # `devices=N` is `--devices N`: checked against the machine
         check(requested is None, "give the device count once: --devices N or devices=N")
         requested = parse_value(overrides.pop("devices"), 1)
+    group = seed_dirs(args.resume) if args.resume else []
+    if requested is None and (group or args.seeds is not None):
+        requested = 1               # a seed group runs on one device
     devices = parallel.resolve_devices(requested)
     if args.resume:
-        check(args.preset is None and args.out is None, "--resume takes neither --preset nor --out")
+        check(args.preset is None and args.out is None and args.seeds is None,
+              "--resume takes neither --preset, --out nor --seeds")
         run_dir = Path(args.resume)
-        path = run_dir / "config.json"
-        if not path.exists():
-            raise CheckpointError(f"no config.json in {run_dir}")
-        try:
-            saved = json.loads(path.read_text())
-        except json.JSONDecodeError as e:
-            raise CheckpointError(f"corrupt {path}: {e}") from None
         for key in overrides:
             check(key in RESUMABLE, f"cannot change {key!r} when resuming (allowed: {', '.join(RESUMABLE)})")
-        cfg = apply_overrides(config_from_dict(saved), dict(overrides, devices=str(devices)))
-        return cfg, run_dir, True
+        overrides["devices"] = str(devices)
+        if group:
+            return check_group(tuple(apply_overrides(saved_config(d), overrides) for d in group)), run_dir, True
+        return apply_overrides(saved_config(run_dir), overrides), run_dir, True
+    seeds = None if args.seeds is None else parse_seeds(args.seeds)
+    check(seeds is None or "seed" not in overrides, "give the seeds once: --seeds LIST or seed=N")
     preset = args.preset or "paper"
     cfg = build_config(preset, overrides, devices=devices)
     run_dir = Path(args.out or f"runs/{preset}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}")
     check(not run_dir.exists(), f"{run_dir} already exists; pick another --out or use --resume")
+    if seeds is not None:
+        return check_group(tuple(dataclasses.replace(cfg, seed=s) for s in seeds)), run_dir, False
     return cfg, run_dir, False
 
 
@@ -98,16 +110,20 @@ def main(argv=None) -> int:
         cfg, run_dir, resume = resolve_args(args)
     except (ConfigError, CheckpointError) as e:
         return _fail(e, 2)
-    if args.print_config:
-        print(config_json(cfg), end="")
+    group = isinstance(cfg, tuple)
+    first = cfg[0] if group else cfg
+    if args.print_config:           # a seed group: its first seed's config
+        print(config_json(first), end="")
         return 0
-    print(f"run dir {run_dir} | preset {cfg.preset} | env {cfg.env_name} | "
-          f"{cfg.num_envs} envs x {cfg.num_steps} steps | {cfg.iterations} iterations | "
-          f"{cfg.devices} device(s)", flush=True)
+    where = f"run dirs {run_dir}/s{{{','.join(str(c.seed) for c in cfg)}}}" if group else f"run dir {run_dir}"
+    print(f"{where} | preset {first.preset} | env {first.env_name} | "
+          f"{first.num_envs} envs x {first.num_steps} steps | {first.iterations} iterations | "
+          f"{first.devices} device(s)", flush=True)
     resume_hint = f"continue with: python -m dhal_jax.train --resume {run_dir}"
     try:
         with GracefulStop() as stop:
-            ts = run(cfg, run_dir, resume=resume, stop=stop)
+            train = run_seeds if group else run
+            ts = train(cfg, run_dir, resume=resume, stop=stop)
     except (ConfigError, CheckpointError) as e:     # a checkpoint that cannot be resumed
         return _fail(e, 2)
     except TrainingDiverged as e:
@@ -115,8 +131,8 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"\ninterrupted; {resume_hint}", file=sys.stderr)
         return 130
-    if stop.requested and int(ts.iteration) < cfg.iterations:
-        print(f"stopped at iteration {int(ts.iteration)} (checkpointed); {resume_hint}", file=sys.stderr)
+    if stop.requested and int(ts.iteration.max()) < first.iterations:
+        print(f"stopped at iteration {int(ts.iteration.max())} (checkpointed); {resume_hint}", file=sys.stderr)
         return 130
     print(f"done: {run_dir}", flush=True)
     return 0

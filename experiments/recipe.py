@@ -19,18 +19,15 @@ wall clock summed over every piece (compiles included), env steps, card and date
 ``config.json``; a resume takes the saved config).
 """
 
-import datetime
 import json
-import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
-from dhal_jax.config_utils import ConfigError, OneLineParser, check
+from dhal_jax.config_utils import ConfigError, OneLineParser
+from dhal_jax.experiments import campaign
+from dhal_jax.experiments.campaign import SCENARIOS, read_json, trained_iterations
 
-SCENARIOS = ("ceramic", "carpet", "disturbance", "slope", "step", "uneven")
 #: Paper Table III, DHAL on the real robot (success %).
 PAPER_REAL = {"ceramic": 100, "carpet": 100, "disturbance": 100, "slope": 80, "step": 100, "uneven": 60}
 #: What the recipe must reach (success %): above the paper's real-robot row.
@@ -52,25 +49,9 @@ def parse_args(argv):
     p.add_argument("--jobs", type=int, default=1, help="evaluation processes at once (a GPU runs several)")
     p.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="trainer overrides of a new run")
     args = p.parse_args(argv)
-    args.scenarios = SCENARIOS if args.scenarios == "all" else tuple(args.scenarios.split(","))
-    for s in args.scenarios:
-        check(s in SCENARIOS, f"unknown scenario {s!r}; choose from {', '.join(SCENARIOS)} or all")
-    check(args.jobs >= 1, f"--jobs must be >= 1, got {args.jobs}")
-    check(args.episodes >= 1, f"--episodes must be >= 1, got {args.episodes}")
-    check(args.train_seconds is None or args.train_seconds > 0,
-          f"--train-seconds must be > 0, got {args.train_seconds}")
+    campaign.check_common(args, none_ok=False)
     args.out = Path(args.out or f"runs/{args.preset}_s{args.seed}")
     return args
-
-
-def read_json(path: Path):
-    return json.loads(path.read_text()) if path.is_file() else None
-
-
-def trained_iterations(run: Path) -> int:
-    """Iterations of the run's latest checkpoint (0 when it has none)."""
-    steps = [int(p.name) for p in (run / "checkpoints").glob("*") if p.name.isdigit()]
-    return max(steps, default=0)
 
 
 def train_piece(args) -> int:
@@ -80,48 +61,16 @@ def train_piece(args) -> int:
         cmd += ["--resume", str(args.out)]
     else:
         cmd += ["--preset", args.preset, "--out", str(args.out), f"seed={args.seed}", *args.overrides]
-    first = trained_iterations(args.out) if args.out.exists() else 0
-    t0, started = time.monotonic(), datetime.datetime.now(datetime.timezone.utc)
-    proc = subprocess.Popen(cmd)
-    try:
-        proc.wait(timeout=args.train_seconds)
-    except subprocess.TimeoutExpired:
-        proc.send_signal(signal.SIGINT)          # the trainer checkpoints and stops after its chunk
-        proc.wait()
-    if args.out.is_dir():                        # one line per piece: the run's wall clock adds up
-        with open(args.out / "recipe_pieces.jsonl", "a") as f:
-            f.write(json.dumps({"started": started.isoformat(timespec="seconds"),
-                                "seconds": round(time.monotonic() - t0, 1), "from_iteration": first,
-                                "to_iteration": trained_iterations(args.out),
-                                "exit": proc.returncode}) + "\n")
-    return proc.returncode
+    return campaign.train_piece(cmd, args.out, args.train_seconds, "recipe_pieces.jsonl")
 
 
 def evaluate(args) -> dict:
     """Each scenario's eval JSON (kept across pieces), ``--jobs`` processes at once."""
     out_dir = args.out / "eval"
-    out_dir.mkdir(exist_ok=True)
-    todo = [s for s in args.scenarios if not (out_dir / f"{s}.json").is_file()]
-    env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
-    running = []
-    while todo or running:
-        while todo and len(running) < args.jobs:
-            s = todo.pop(0)
-            cmd = [sys.executable, "-m", "dhal_jax.eval", "--checkpoint", str(args.out), "--scenario", s,
-                   "--episodes", str(args.episodes), "--seed", "0", "--out", str(out_dir / f"{s}.json")]
-            if args.seconds:
-                cmd += ["--seconds", str(args.seconds)]
-            running.append((s, subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL)))
-        s, proc = running.pop(0)
-        if proc.wait() != 0:
-            raise ConfigError(f"evaluation of {s} failed (exit {proc.returncode})")
+    tasks = [campaign.EvalTask("mjx", args.out, s, args.episodes, args.seconds, out_dir / f"{s}.json")
+             for s in args.scenarios]
+    campaign.run_evaluations(tasks, args.jobs)
     return {s: read_json(out_dir / f"{s}.json")[s] for s in args.scenarios}
-
-
-def card() -> str:
-    code = "import jax; d = jax.devices()[0]; print(d.platform, getattr(d, 'device_kind', ''))"
-    env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
-    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env).stdout.strip()
 
 
 def summary(args, evals: dict) -> dict:
@@ -143,8 +92,7 @@ def summary(args, evals: dict) -> dict:
     return {"preset": cfg["preset"], "seed": cfg["seed"], "run": str(args.out),
             "iterations": iterations, "env_steps": iterations * cfg["num_envs"] * cfg["num_steps"],
             "trainer_wall_clock_s": round(sum(p["seconds"] for p in pieces), 1), "pieces": len(pieces),
-            "card": card(), "date": datetime.date.today().isoformat(),
-            "command": "python experiments/recipe.py " + " ".join(sys.argv[1:]),
+            **campaign.provenance("experiments/recipe.py"),
             "eval": {"episodes": args.episodes, "seed": 0, "seconds": args.seconds},
             "scenarios": table, "modes": modes,
             "all_met": all(t["met"] for t in table.values()) and bool(modes and modes["met"])}
@@ -168,7 +116,7 @@ def main(argv=None) -> int:
         return status
     try:
         evals = evaluate(args)
-    except ConfigError as err:
+    except campaign.ExperimentError as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
     subprocess.run([sys.executable, "-m", "dhal_jax.io.plots", str(args.out)], check=True,

@@ -125,6 +125,13 @@ class Checkpointer:
             meta=ocp.args.JsonSave(meta)))
         self._manager.wait_until_finished()
 
+    def discard_after(self, step: int) -> None:
+        """Delete the checkpoints of steps after ``step`` (a seed group resuming from the
+        latest step that all its seeds saved)."""
+        for s in self.all_steps():
+            if s > step:
+                self._manager.delete(s)
+
     def _step_or_latest(self, step):
         step = self.latest_step() if step is None else step
         if step is None:

@@ -5,6 +5,8 @@
 - ``plot_tsne``: t-SNE (scikit-learn) of the actor's hidden layer coloured by mode (Fig. 10).
 - ``plot_latent_tsne``: t-SNE of the selected mode's latent, coloured by mode and by phase.
 - ``plot_training_curves``: reward-group curves from a trainer's ``metrics.jsonl``.
+- ``plot_seed_bands``: curves over training, mean and min/max over seeds (Figs. 7 and 8).
+- ``plot_mode_identification``: identified against true modes over time (appendix, SLDS).
 Mode colours follow the paper's LED bar (mode 1 green, mode 2 blue, mode 3 red).
 """
 
@@ -209,6 +211,48 @@ def plot_training_curves(path, metrics_path, x_key: str | None = None) -> Path:
         ax.grid(alpha=0.3)
     fig.suptitle("Reward groups during training")
     fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_seed_bands(path, panels: dict, xlabel: str, title: str, log_y: bool = False) -> Path:
+    """One panel per entry of ``panels`` (``{panel title: {label: curve}}``, a curve being
+    ``{"iteration", "mean", "min", "max"}`` lists): the mean over seeds as a line, min to max
+    shaded (paper Figs. 7 and 8)."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(max(6.4, 4.6 * len(panels)), 4.2), squeeze=False)
+    for ax, (name, curves) in zip(axes[0], panels.items()):
+        for i, (label, c) in enumerate(curves.items()):
+            ax.plot(c["iteration"], c["mean"], lw=1.6, color=f"C{i}", label=label)
+            ax.fill_between(c["iteration"], c["min"], c["max"], color=f"C{i}", alpha=0.2, lw=0)
+        ax.set_title(name)
+        ax.set_xlabel(xlabel)
+        ax.grid(alpha=0.3)
+        if log_y:
+            ax.set_yscale("log")
+    axes[0][0].legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_mode_identification(path, time, state, true_mode, identified: dict, title: str) -> Path:
+    """The state over time (top, shaded by the true mode) and one band per model in
+    ``identified`` (``{label: modes}``, already mapped onto the true modes' labels) coloured
+    by the mode it identifies, under a band of the true modes."""
+    time, state = np.asarray(time), np.asarray(state)
+    rows = {"true": np.asarray(true_mode), **{k: np.asarray(v) for k, v in identified.items()}}
+    fig, axes = plt.subplots(1 + len(rows), 1, figsize=(10, 2.4 + 0.6 * len(rows)), sharex=True,
+                             gridspec_kw={"height_ratios": [4] + [1] * len(rows)})
+    _shade_modes(axes[0], time, rows["true"])
+    for j in range(state.shape[1]):
+        axes[0].plot(time, state[:, j], lw=1.2, label=f"x{j + 1}")
+    axes[0].legend(loc="upper right", fontsize=8)
+    for ax, (label, modes) in zip(axes[1:], rows.items()):
+        _shade_modes(ax, time, modes)
+        ax.set_yticks([])
+        ax.set_ylabel(label, rotation=0, ha="right", va="center")
+    axes[-1].set_xlabel("step")
+    _mode_legend(fig, range(int(max(m.max() for m in rows.values())) + 1))
+    fig.suptitle(title)
     return _save(fig, path)
 
 

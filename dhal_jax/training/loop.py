@@ -20,12 +20,14 @@ checkpoint; ``GracefulStop`` turns the first SIGINT into a stop after the runnin
 """
 
 import dataclasses
+import json
 import math
 import signal
 import sys
 import threading
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -95,20 +97,37 @@ def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=None, stop=None)
     ckpt = Checkpointer(run_dir / "checkpoints", keep=cfg.keep_checkpoints, create=not resume)
     try:
         if resume:
-            fresh = None if ckpt.read_meta().get("env_state_saved", True) else ".env_state"
-            ts, meta = ckpt.restore(trainer.abstract_state(), fresh_prefix=fresh)
-            check_matches(cfg, meta["config"])
-            if fresh:
-                ts = trainer.with_fresh_envs(ts)
+            ts = restore_state(trainer, ckpt, cfg)
         (run_dir / "config.json").write_text(config_json(cfg))
         logger = MetricsLogger(run_dir, start_iteration=int(ts.iteration),
                                tensorboard=cfg.tensorboard, stream=stream)
         try:
-            return _train_loop(trainer, ckpt, logger, ts, cfg, resumed=resume, stop=stop)
+            return train_loop(trainer, [Run(cfg, ckpt, logger)], ts, resumed=resume, stop=stop)
         finally:
             logger.close()
     finally:
         ckpt.close()
+
+
+def saved_config(run_dir) -> TrainConfig:
+    """The config a run directory was trained with (its ``config.json``); CheckpointError
+    when it is missing or unreadable."""
+    path = Path(run_dir) / "config.json"
+    if not path.exists():
+        raise CheckpointError(f"no config.json in {run_dir}")
+    try:
+        return config_from_dict(json.loads(path.read_text()))
+    except json.JSONDecodeError as e:
+        raise CheckpointError(f"corrupt {path}: {e}") from None
+
+
+def restore_state(trainer: Trainer, ckpt: Checkpointer, cfg: TrainConfig, step=None) -> TrainState:
+    """The train state of checkpoint ``step`` (default the latest), checked against ``cfg``;
+    the env batch starts fresh when the checkpoint holds none (``checkpoint_env_state``)."""
+    fresh = None if ckpt.read_meta(step).get("env_state_saved", True) else ".env_state"
+    ts, meta = ckpt.restore(trainer.abstract_state(), step=step, fresh_prefix=fresh)
+    check_matches(cfg, meta["config"])
+    return trainer.with_fresh_envs(ts) if fresh else ts
 
 
 class GracefulStop:
@@ -137,44 +156,71 @@ class GracefulStop:
         return False
 
 
-def _train_loop(trainer: Trainer, ckpt: Checkpointer, logger: MetricsLogger, ts: TrainState,
-                cfg: TrainConfig, resumed: bool, stop=None) -> TrainState:
+class Run(NamedTuple):
+    """One run directory's config, checkpointer and metrics logger."""
+
+    cfg: TrainConfig
+    ckpt: Checkpointer
+    logger: MetricsLogger
+
+
+def train_loop(trainer, runs: list, ts: TrainState, resumed: bool, stop=None, unstack=None) -> TrainState:
     """Chunks until ``cfg.iterations`` or a ``stop`` request: log, check for NaN,
-    checkpoint, print progress."""
-    it = int(ts.iteration)
+    checkpoint, print progress (on the first run's logger).
+
+    ``runs`` holds one ``Run``; or, for a seed group (``training.seeds``), one per seed, with
+    ``ts`` and the chunk's metrics stacked along a leading seed axis that ``unstack(tree, n)``
+    splits into ``n`` trees. ``trainer`` compiles and runs the chunks (``compiled``,
+    ``compile_chunk``, ``chunk``)."""
+    cfg, log = runs[0].cfg, runs[0].logger
+    split = (lambda tree: [tree]) if unstack is None else (lambda tree: unstack(tree, len(runs)))
+    it = int(jnp.max(ts.iteration))
     rate = RateMeter()
     last_saved = it if resumed else None
     while it < cfg.iterations:
         n = min(cfg.chunk, cfg.iterations - it)
         if n not in trainer.compiled:   # keep compilation out of the measured rates
-            logger.message(f"compiling a {n}-iteration chunk ...")
-            logger.message(f"compiled in {trainer.compile_chunk(ts, n):.1f} s")
+            log.message(f"compiling a {n}-iteration chunk ...")
+            log.message(f"compiled in {trainer.compile_chunk(ts, n):.1f} s")
         t0 = time.perf_counter()
         new_ts, metrics = trainer.chunk(ts, n)
         metrics = jax.device_get(metrics)
         seconds = time.perf_counter() - t0
-        records = chunk_records(metrics, it, cfg, seconds)
-        bad = first_nonfinite(records)
-        if bad is not None:         # keep the poisoned state out of the checkpoints
-            logger.write(records[: bad[0] + 1])
+        records = [chunk_records(m, it, r.cfg, seconds) for m, r in zip(split(metrics), runs)]
+        bad = [(r, recs, first_nonfinite(recs)) for r, recs in zip(runs, records)]
+        bad = [b for b in bad if b[2] is not None]
+        if bad:                     # keep the poisoned state out of the checkpoints
+            r, recs, (index, key) = bad[0]
+            for run_, run_records in zip(runs, records):
+                run_.logger.write(run_records[: index + 1] if run_ is r else run_records)
             kept = f"iteration {last_saved}" if last_saved is not None else "none"
-            raise TrainingDiverged(f"non-finite {bad[1]} at iteration {records[bad[0]]['iteration']}; "
+            who = f"seed {r.cfg.seed}: " if len(runs) > 1 else ""
+            raise TrainingDiverged(f"{who}non-finite {key} at iteration {recs[index]['iteration']}; "
                                    f"stopped, last good checkpoint: {kept}")
-        logger.write(records)
+        for r, recs in zip(runs, records):
+            r.logger.write(recs)
         rate.update(seconds, n)
         ts, prev, it = new_ts, it, it + n
         if it // cfg.checkpoint_every > prev // cfg.checkpoint_every or it == cfg.iterations:
-            save_checkpoint(ckpt, ts, cfg, it)
+            _save_all(runs, split(ts), it)
             last_saved = it
-        rewards, ep_len = _chunk_summary(records)
-        logger.progress(progress_line(it, cfg.iterations, it * cfg.steps_per_iteration,
-                                      records[-1]["env_steps_per_s"], rewards, ep_len,
-                                      rate.eta(cfg.iterations - it)))
+        summaries = [_chunk_summary(recs) for recs in records]
+        rewards = {g: sum(s[0][g] for s in summaries) / len(runs) for g in GROUPS}
+        lengths = [s[1] for s in summaries if s[1] is not None]
+        log.progress(progress_line(it, cfg.iterations, len(runs) * it * cfg.steps_per_iteration,
+                                   len(runs) * records[0][-1]["env_steps_per_s"], rewards,
+                                   sum(lengths) / len(lengths) if lengths else None,
+                                   rate.eta(cfg.iterations - it)))
         if stop is not None and stop.requested:
             break
     if last_saved != it:
-        save_checkpoint(ckpt, ts, cfg, it)
+        _save_all(runs, split(ts), it)
     return ts
+
+
+def _save_all(runs: list, states: list, iteration: int) -> None:
+    for r, state in zip(runs, states):
+        save_checkpoint(r.ckpt, state, r.cfg, iteration)
 
 
 def save_checkpoint(ckpt: Checkpointer, ts: TrainState, cfg: TrainConfig, iteration: int) -> None:
