@@ -70,7 +70,8 @@ def test_mode_count_trains_every_k_and_reports_the_loss(tmp_path):
 
 def test_baselines_trains_its_variants_and_lists_the_missing_ones(tmp_path):
     out = tmp_path / "out"
-    proc = script("baselines", "--variants", "ours", "--runs", str(tmp_path / "runs"), "--out", str(out), *TOY)
+    args = ["--variants", "ours", "--runs", str(tmp_path / "runs"), "--out", str(out)]
+    proc = script("baselines", *args, *TOY)
     assert proc.returncode == 0, proc.stderr[-2000:]
     results = json.loads((out / "results.json").read_text())
     assert set(results["variants"]) == {"ours"} and results["budget"]["iterations"] == 2
@@ -82,17 +83,23 @@ def test_baselines_trains_its_variants_and_lists_the_missing_ones(tmp_path):
     text = (out / "results.md").read_text()
     assert "reward/step" in text and "Success in" not in text        # no success table without scenarios
     assert (out / "training_rewards.png").stat().st_size > 0
+    # the same runs under another config are refused, not reported as this variant
+    other = script("baselines", *args, *TOY, "learner.num_modes=2")
+    assert other.returncode == 2 and other.stderr.count("\n") == 1
+    assert "was started with another config (config does not match the checkpoint: learner.num_modes" in other.stderr
 
 
 @pytest.fixture
 def shipped_group(tmp_path):
-    """A finished seed group ``ours`` (seeds 0, 1) holding the shipped policy's checkpoint."""
-    policy = load_policy(SHIPPED_POLICY)
+    """A finished seed group ``ours`` (seeds 0, 1) of the paper preset whose checkpoints are
+    the shipped policy's."""
+    iteration = load_policy(SHIPPED_POLICY).iteration
+    cfg = build_config("paper", {"iterations": str(iteration)})
     for seed in (0, 1):
         run = tmp_path / "runs" / "ours" / f"s{seed}"
         shutil.copytree(SHIPPED_POLICY, run / "checkpoints")
-        (run / "config.json").write_text(config_json(dataclasses.replace(policy.train_config, seed=seed)))
-    return tmp_path, policy.iteration
+        (run / "config.json").write_text(config_json(dataclasses.replace(cfg, seed=seed)))
+    return tmp_path, iteration
 
 
 def test_baselines_evaluates_every_seed_in_mjx_and_c_mujoco(shipped_group):

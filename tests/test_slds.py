@@ -1,5 +1,6 @@
 """Hybrid-system check (paper appendix): the automaton + per-mode VAEs on a switching linear
-system with known modes: K = 3 recovers the true modes and predicts better than K = 1.
+system with known modes: K = 3 recovers the true modes and predicts better than K = 1; the
+CLI writes its JSON and the identification figure.
 """
 
 import contextlib
@@ -20,12 +21,19 @@ CFG = slds.SLDSConfig()
 
 
 @pytest.fixture(scope="module")
-def result():
-    """The CLI's JSON with the defaults (``python -m dhal_jax.experiments.slds``)."""
+def written(tmp_path_factory):
+    """The CLI's JSON with the defaults for K = 1 and 3 (``python -m dhal_jax.experiments.slds
+    --modes 1,3 --out DIR``), and DIR."""
+    out_dir = tmp_path_factory.mktemp("slds")
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
-        assert slds.main([]) == 0
-    return json.loads(out.getvalue())
+        assert slds.main(["--modes", "1,3", "--out", str(out_dir)]) == 0
+    return json.loads(out.getvalue()), out_dir
+
+
+@pytest.fixture(scope="module")
+def result(written):
+    return written[0]["results"]
 
 
 def test_three_modes_recover_the_true_modes_and_predict_better(result):
@@ -76,8 +84,11 @@ def test_best_matching_accuracy():
     true = np.array([0, 0, 1, 1, 2, 2])
     assert slds.best_matching_accuracy(np.array([2, 2, 0, 0, 1, 1]), true, 3, 3) == 1.0
     assert slds.best_matching_accuracy(np.zeros(6, int), true, 1, 3) == pytest.approx(1 / 3)
-    with pytest.raises(ValueError, match="exceeds"):
-        slds.best_matching_accuracy(true, true, 4, 3)
+    # one-to-one up to the true count: two true modes merged into one predicted mode cost
+    assert slds.best_matching_accuracy(np.array([0, 0, 1, 1, 1, 1]), true, 3, 3) == pytest.approx(2 / 3)
+    # more modes than true ones: a true mode split over two predicted modes costs nothing
+    assert slds.best_matching_accuracy(np.array([0, 3, 1, 1, 2, 2]), true, 4, 3) == 1.0
+    np.testing.assert_array_equal(slds.best_label_map(np.array([0, 3, 1, 1, 2, 2]), true, 4, 3), [0, 1, 2, 0])
 
 
 def test_cli_rejects_bad_overrides(capsys):
@@ -89,7 +100,14 @@ def test_cli_rejects_bad_overrides(capsys):
     assert slds.main(["steps"]) == 2
     assert slds.main(["--K", "3"]) == 2       # an unknown option: one line, no usage dump
     assert capsys.readouterr().err.splitlines()[-1] == "error: unrecognized arguments: --K"
+    assert slds.main(["--modes", "0,2"]) == 2
+    assert capsys.readouterr().err == "error: --modes must be distinct integers >= 1, got '0,2'\n"
 
 
-def test_cli_prints_json(result):
-    assert set(result) == {"K1", "K3"} and {"mode_accuracy", "prediction_mse"} <= set(result["K3"])
+def test_cli_prints_and_writes_json_and_the_figure(written):
+    printed, out_dir = written
+    assert set(printed["results"]) == {"K1", "K3"}
+    assert {"mode_accuracy", "prediction_mse", "label_map"} <= set(printed["results"]["K3"])
+    assert printed["config"]["seed"] == 0 and printed["noise_floor_mse"] == pytest.approx(CFG.noise ** 2)
+    assert json.loads((out_dir / "slds_seed0.json").read_text()) == printed
+    assert (out_dir / "mode_identification_seed0.png").stat().st_size > 0

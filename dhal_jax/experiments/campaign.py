@@ -13,6 +13,7 @@ reported with its last good checkpoints. ``evaluate_groups`` runs ``python -m dh
 each result (``RUNS/<name>/s<seed>/<tool>/<iteration>/<scenario>.json``) across calls.
 """
 
+import dataclasses
 import datetime
 import json
 import os
@@ -23,11 +24,14 @@ import time
 from pathlib import Path
 from typing import NamedTuple
 
+import jax
+
 from dhal_jax.config import PRESETS, build_config, parse_overrides
 from dhal_jax.config_utils import ConfigError, check
 from dhal_jax.eval import SCENARIOS
+from dhal_jax.io.checkpoints import CheckpointError
 from dhal_jax.io.plots import read_metrics
-from dhal_jax.training.loop import first_nonfinite
+from dhal_jax.training.loop import check_matches, first_nonfinite
 from dhal_jax.training.seeds import parse_seeds, seed_dir, seed_dirs
 
 #: Evaluation tools: the module each runs and its per-seed result folder.
@@ -77,8 +81,8 @@ def check_common(args, none_ok: bool) -> None:
 
 def finish_args(args, variants: dict):
     """``args`` checked and resolved (seeds, scenarios, iterations, paths); ConfigError naming
-    the first problem. Every variant's config is built once here, so a bad override fails
-    before anything trains."""
+    the first problem. Every variant's config is built here, so a bad override fails before
+    anything trains, and checked against the variant's runs where they exist."""
     args.seeds = parse_seeds(args.seeds)
     check_common(args, none_ok=True)
     check(args.preset in PRESETS, f"unknown preset {args.preset!r}; choose one of {', '.join(PRESETS)}")
@@ -87,17 +91,20 @@ def finish_args(args, variants: dict):
         check(key not in overrides, f"give {key} as {option}, the same for every variant")
     args.iterations = PRESETS[args.preset]["iterations"] if args.iterations is None else args.iterations
     check(args.iterations >= 1, f"--iterations must be >= 1, got {args.iterations}")
-    import jax      # configs only: this process leaves the accelerator to its children
-    jax.config.update("jax_platforms", "cpu")
+    jax.config.update("jax_platforms", "cpu")     # configs only: the accelerator is the children's
+    args.configs = {}
     for name, extra in variants.items():
         try:
-            cfg = build_config(args.preset, {**overrides, **parse_overrides(extra)})
+            cfg = build_config(args.preset, {**overrides, **parse_overrides(extra), "iterations": str(args.iterations)})
         except ValueError as err:       # ConfigError, or an unknown env name
             raise ConfigError(f"{name}: {err}") from None
         check(cfg.env_name == "skateboard" or not args.scenarios,
               f"{name} trains env {cfg.env_name!r}, which has no scenarios; pass --scenarios none")
+        args.configs[name] = cfg
         args.steps_per_iteration = cfg.steps_per_iteration
     args.runs, args.out = Path(args.runs), Path(args.out)
+    for name in variants:
+        check_runs(args.runs / name, args, name)
     return args
 
 
@@ -136,13 +143,25 @@ def train_piece(cmd: list, run_dir: Path, seconds, log_name: str) -> int:
     return proc.returncode
 
 
+def check_runs(group: Path, args, name: str) -> None:
+    """ConfigError unless the seed group ``group`` of variant ``name``, where it exists, holds
+    ``args.seeds`` trained with the variant's config (all but the resumable fields)."""
+    dirs = seed_dirs(group)
+    if not dirs:
+        return
+    found = tuple(int(d.name[1:]) for d in dirs)
+    check(found == tuple(sorted(args.seeds)), f"{group} holds seeds {','.join(map(str, found))}, "
+          f"not {','.join(map(str, args.seeds))}; pick another --runs")
+    try:
+        check_matches(dataclasses.replace(args.configs[name], seed=found[0]), read_json(dirs[0] / "config.json"))
+    except CheckpointError as err:
+        raise ConfigError(f"{group} was started with another config ({err}); pick another --runs") from None
+
+
 def trainer_command(group: Path, args, extra: list) -> list:
     """Start the seed group ``group`` (variant overrides ``extra``) or resume it, to ``args.iterations``."""
     cmd = [sys.executable, "-m", "dhal_jax.train"]
-    found = tuple(int(d.name[1:]) for d in seed_dirs(group))
-    if found:
-        check(found == tuple(sorted(args.seeds)), f"{group} holds seeds {','.join(map(str, found))}, "
-              f"not {','.join(map(str, args.seeds))}; pick another --runs")
+    if seed_dirs(group):
         return cmd + ["--resume", str(group), f"iterations={args.iterations}"]
     return cmd + ["--preset", args.preset, "--seeds", ",".join(map(str, args.seeds)), "--out", str(group),
                   f"iterations={args.iterations}", *extra, *args.overrides]

@@ -29,6 +29,7 @@ import dataclasses
 import itertools
 import json
 import sys
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -36,8 +37,10 @@ import numpy as np
 import optax
 
 from dhal_jax import learner
-from dhal_jax.config_utils import ConfigError, OneLineParser, check, fields_dict, parse_value, replace_checked
+from dhal_jax.config_utils import (ConfigError, OneLineParser, check, fields_dict, parse_value, replace_checked,
+                                   to_dict)
 from dhal_jax.envs.types import ObsSpec
+from dhal_jax.io.plots import plot_mode_identification
 from dhal_jax.runtime import configure_process
 from dhal_jax.training.update import dynamics_loss
 
@@ -164,30 +167,64 @@ def fit_best(key, hist, target, lcfg: learner.LearnerConfig, cfg: SLDSConfig) ->
     return jax.tree_util.tree_map(lambda x: x[best], params)
 
 
-def best_matching_accuracy(pred: np.ndarray, true: np.ndarray, num_modes: int, num_true: int) -> float:
-    """Accuracy under the best one-to-one map from predicted to true labels (K <= true modes)."""
+def best_label_map(pred: np.ndarray, true: np.ndarray, num_modes: int, num_true: int) -> np.ndarray:
+    """The map from predicted to true labels (``map[pred]`` relabels) with the highest accuracy:
+    one-to-one (the best permutation) when ``num_modes <= num_true``; else each predicted
+    label goes to the true label it overlaps most (several predicted modes then share one)."""
+    pred, true = np.asarray(pred), np.asarray(true)
     if num_modes > num_true:
-        raise ValueError(f"num_modes {num_modes} exceeds the {num_true} true modes")
-    return max(float(np.mean(np.asarray(labels)[pred] == true))
-               for labels in itertools.permutations(range(num_true), num_modes))
+        counts = np.zeros((num_modes, num_true), np.int64)
+        np.add.at(counts, (pred, true), 1)
+        return counts.argmax(axis=1)
+    maps = [np.asarray(labels) for labels in itertools.permutations(range(num_true), num_modes)]
+    return max(maps, key=lambda m: np.mean(m[pred] == true))
 
 
-def run(cfg: SLDSConfig, mode_counts=(1, 3)) -> dict:
-    """Fit and evaluate each K in ``mode_counts``; returns {"K<k>": metrics}."""
+def best_matching_accuracy(pred: np.ndarray, true: np.ndarray, num_modes: int, num_true: int) -> float:
+    """Accuracy of the predicted modes under ``best_label_map``."""
+    return float(np.mean(best_label_map(pred, true, num_modes, num_true)[np.asarray(pred)] == true))
+
+
+def run(cfg: SLDSConfig, mode_counts=(1, 3)) -> tuple:
+    """Fit and evaluate each K in ``mode_counts``. Returns ``({"K<k>": metrics}, modes)``:
+    ``modes`` holds the held-out windows' true modes (``"true"``) and each K's identified
+    modes mapped onto the true labels (``best_label_map``; ``"K<k>"``), and the current
+    states (``"state"``), for ``plot_identification``."""
     rng = np.random.default_rng(cfg.seed)
     train_hist, train_next, _ = windows(*simulate(rng, cfg.num_train, cfg), cfg.history)
     test_hist, test_next, test_modes = windows(*simulate(rng, cfg.num_test, cfg), cfg.history)
-    out = {}
+    out, modes = {}, {"true": test_modes, "state": test_hist[:, -1, :STATE_DIM]}
     for k in mode_counts:
         lcfg = learner_config(k, cfg)
         params = jax.jit(fit_best, static_argnums=(3, 4))(jax.random.key(cfg.seed), train_hist, train_next, lcfg, cfg)
         pred, _, mode = jax.jit(learner.predict_dynamics, static_argnums=2)(params, jnp.asarray(test_hist), lcfg)
+        mode = np.asarray(mode)
+        mapping = best_label_map(mode, test_modes, k, NUM_MODES)
         out[f"K{k}"] = {
-            "mode_accuracy": best_matching_accuracy(np.asarray(mode), test_modes, k, NUM_MODES),
+            "mode_accuracy": float(np.mean(mapping[mode] == test_modes)),
             "prediction_mse": float(np.mean((np.asarray(pred) - test_next) ** 2)),
-            "mode_usage": np.bincount(np.asarray(mode), minlength=k).tolist(),
+            "mode_usage": np.bincount(mode, minlength=k).tolist(),
+            "label_map": mapping.tolist(),
         }
-    return out
+        modes[f"K{k}"] = mapping[mode]
+    return out, modes
+
+
+def plot_identification(path, cfg: SLDSConfig, modes: dict, sequences: int = 3):
+    """The first ``sequences`` held-out sequences one after the other: the state, the true
+    modes and each K's identified modes (on the true labels)."""
+    steps = sequences * (cfg.length - cfg.history + 1)      # windows per sequence
+    identified = {k: v[:steps] for k, v in modes.items() if k.startswith("K")}
+    return plot_mode_identification(path, np.arange(steps), modes["state"][:steps], modes["true"][:steps],
+                                    identified, f"Switching linear system: true and identified modes "
+                                    f"({sequences} held-out sequences, seed {cfg.seed}; paper appendix)")
+
+
+def report(cfg: SLDSConfig, results: dict) -> dict:
+    """The results JSON: what was fitted, the noise floor and each K's scores."""
+    return {"experiment": "slds", "paper": "appendix, Hybrid Dynamics automata Validation in other task",
+            "true_modes": NUM_MODES, "noise_floor_mse": cfg.noise ** 2, "config": to_dict(cfg),
+            "results": results}
 
 
 def main(argv=None) -> int:
@@ -196,6 +233,9 @@ def main(argv=None) -> int:
     parser = OneLineParser(prog="python -m dhal_jax.experiments.slds",
                            description=" ".join(__doc__.split("\n\n")[0].split()),
                            epilog="keys (defaults): " + ", ".join(f"{k}={v}" for k, v in defaults.items()))
+    parser.add_argument("--modes", default="1,2,3,4", help="the mode counts K to fit (default 1,2,3,4)")
+    parser.add_argument("--out", default=None,
+                        help="write slds_seed<seed>.json and mode_identification_seed<seed>.png here")
     parser.add_argument("overrides", nargs="*", help="SLDSConfig key=value overrides")
     try:
         args = parser.parse_args(argv)
@@ -205,10 +245,20 @@ def main(argv=None) -> int:
             check(bool(sep), f"override {item!r} is not key=value")
             check(name in defaults, f"unknown SLDSConfig key {name!r}; keys: {', '.join(defaults)}")
             cfg = replace_checked(cfg, **{name: parse_value(text, getattr(cfg, name))})
+        mode_counts = parse_value(args.modes, (1,))
+        check(all(isinstance(k, int) and k >= 1 for k in mode_counts) and len(set(mode_counts)) == len(mode_counts),
+              f"--modes must be distinct integers >= 1, got {args.modes!r}")
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    print(json.dumps(run(cfg), indent=2))
+    results, modes = run(cfg, mode_counts)
+    text = json.dumps(report(cfg, results), indent=2)
+    print(text)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / f"slds_seed{cfg.seed}.json").write_text(text + "\n")
+        plot_identification(out / f"mode_identification_seed{cfg.seed}.png", cfg, modes)
     return 0
 
 
