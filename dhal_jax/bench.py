@@ -252,7 +252,7 @@ def _learner_inputs(preset: str, overrides: list, concrete: bool):
     mode = (jnp.zeros((m,), jnp.int32) if concrete else jax.ShapeDtypeStruct((m,), jnp.int32))
     mb = Minibatch(obs=obs(m), action=f32(m, spec.action), log_prob=f32(m), value=f32(m, lcfg.num_critics),
                    returns=f32(m, lcfg.num_critics), advantage=f32(m), next_dynamics=f32(m, spec.dynamics + spec.contacts),
-                   mode=mode)
+                   mode=mode, weight=jnp.ones((m,), jnp.float32) if concrete else jax.ShapeDtypeStruct((m,), jnp.float32))
     return cfg, lcfg, ls, mb, obs
 
 

@@ -27,7 +27,7 @@ success_rate, episodes, mean_distance, glide_feet_on_board_frac (share of glide-
 with >= 3 feet on the board), push_vel_tracking_error (mean |v_xy - command| in push phase,
 m/s), push_foot_off_board_frac (share of push-phase steps with FR or RR off the deck: how
 often it pushes), falls, fall_causes (falls per cause, ``FALL_CAUSES``: the termination
-conditions of ``envs.termination`` and a non-finite physics state; one fall can have several),
+conditions of ``envs.termination`` and a physics fault; one fall can have several),
 detachments and detachment_causes, abrupt_motions and abrupt_causes (episodes per
 ``criteria`` criterion), failed_conditions (episodes failing each of ``SUCCESS_CONDITIONS``),
 mode_alignment (share of glide-phase steps in the dominant glide mode plus
@@ -57,7 +57,7 @@ SUCCESS_DISTANCE = 5.0      # m (paper: "more than 5 meters")
 MIN_HOLD_STEPS = 5          # a board state counts once held this many control steps (0.1 s)
 RIGHT_FEET = [robot.LEGS.index("FR"), robot.LEGS.index("RR")]
 #: Names of the last axis of a rollout's ``failure_causes`` (``rollout.FAILURE_METRICS``).
-FALL_CAUSES = CAUSES + ("non_finite",)
+FALL_CAUSES = CAUSES + ("physics_fault",)
 
 _SCENARIO_OVERRIDES = {
     "ceramic": {},

@@ -1,13 +1,22 @@
 """Data-parallel training: the env batch sharded over devices, parameters replicated.
 
-``Placement(n)`` decides where a ``TrainState`` lives and how the trainer's functions are
-compiled. With one device it is a plain ``jax.jit`` (the single-device code path, no
-collectives). With ``n > 1`` the function runs under ``jax.shard_map`` over a 1-D mesh with
-axis ``"devices"``: every ``TrainState`` field listed in ``SHARDED_FIELDS`` (env states,
-env indices, running episode statistics) is split along its leading env axis, the rest
-(learner state, key, iteration counter) is replicated, ``training.update.update(...,
-axis_name="devices")`` averages gradients and advantage statistics with ``pmean``, and the
-trainer ``pmean``s/``psum``s its metrics. Per-env random keys are ``fold_in``s of global env
+``Placement(n)`` decides where a ``TrainState`` lives and how the trainer's per-device parts
+run. With one device everything is a plain ``jax.jit`` (no collectives, ``axis_name=None``).
+With ``n > 1`` the chunk is still one ``jax.jit``; inside it each iteration runs two
+``jax.shard_map``s over a 1-D mesh with axis ``"devices"`` (``Placement.map``):
+
+- the rollout (policy act + MJX step, ``training.step.collect``): embarrassingly parallel,
+  mapped with ``check_vma=False``. MJX's constraint solver cannot be traced with vma checks
+  (its ``lax.cond`` returns a constant ``False`` on one branch and device-varying bools on
+  the other), so the check is off for exactly this part; its only collectives are the
+  ``pmean``/``psum`` of its metrics;
+- the learner update (``training.update.update(..., axis_name="devices")``), vma-checked:
+  gradients, advantage statistics and the metrics are ``pmean``ed.
+
+Every ``TrainState`` field listed in ``SHARDED_FIELDS`` (env states, env indices, running
+episode statistics) is split along its leading env axis, the rest (learner state, key,
+iteration counter) is replicated; the rollout batch passes from one map to the other split
+along its env axis (``TIME_ENV``). Per-env random keys are ``fold_in``s of global env
 indices, so a run gives the same rollouts for any device count at the same total batch. The
 update then matches a one-device run to float rounding when the minibatch split does not
 matter (``num_minibatches=1``) apart from the dynamics loss's noise samples (every device
@@ -35,6 +44,11 @@ from dhal_jax.config_utils import ConfigError
 AXIS = "devices"
 #: TrainState fields split over devices along the env axis; all others are replicated.
 SHARDED_FIELDS = ("env_state", "env_ids", "episode_return", "episode_length")
+#: Specs of arrays split along a leading env axis, along a (time, env, ...) env axis, and
+#: of replicated ones.
+ENV = P(AXIS)
+TIME_ENV = P(None, AXIS)
+REPLICATED = P()
 
 
 def maybe_initialize_distributed() -> bool:
@@ -64,23 +78,8 @@ def resolve_devices(requested=None) -> int:
 
 def state_specs(ts):
     """PartitionSpec prefix tree of a TrainState (sharded env axis, replicated rest)."""
-    return ts.replace(**{f.name: P(AXIS) if f.name in SHARDED_FIELDS else P()
+    return ts.replace(**{f.name: ENV if f.name in SHARDED_FIELDS else REPLICATED
                          for f in dataclasses.fields(ts)})
-
-
-def _varying(x) -> frozenset:
-    """Mesh axes along which ``x`` (a traced value) differs between devices."""
-    return jax.typeof(x).manual_axis_type.varying
-
-
-def match_varying(new, old):
-    """Mark leaves of ``new`` device-varying where ``old``'s are, so a ``lax.scan`` carry keeps
-    its type under ``shard_map`` (an env may return constants, e.g. a fixed reward term).
-    Outside ``shard_map`` nothing varies and this is the identity."""
-    def fix(n, o):
-        missing = tuple(sorted(_varying(o) - _varying(n)))
-        return jax.lax.pcast(n, missing, to="varying") if missing else n
-    return jax.tree.map(fix, new, old)
 
 
 def _is_spec(x) -> bool:
@@ -113,14 +112,20 @@ class Placement:
         return jax.tree.map(lambda x, s: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=s),
                             shapes, self.shardings(shapes))
 
-    def jit(self, fn, ts, donate: bool = True, **kwargs):
-        """Compile ``fn(ts, **kwargs, axis_name=...) -> (ts, metrics)`` for this placement.
+    def map(self, fn, in_specs, out_specs, check_vma: bool = True):
+        """``fn(*args, axis_name=...)`` run on every device's shard of its arguments
+        (``jax.shard_map`` with these specs), or, on one device, ``fn(*args, axis_name=None)``.
+        ``check_vma=False`` only for code that cannot be traced with vma checks (MJX)."""
+        if self.mesh is None:
+            return functools.partial(fn, axis_name=None)
+        return jax.shard_map(functools.partial(fn, axis_name=AXIS), mesh=self.mesh, in_specs=in_specs,
+                             out_specs=out_specs, check_vma=check_vma)
 
-        ``ts`` is only used for its structure (the shard_map specs)."""
+    def jit(self, fn, ts, donate: bool = True):
+        """``jax.jit`` of ``fn(ts) -> (ts, metrics)``, its output placed as ``ts`` (so the next
+        call, on the output, hits the same compiled function); ``ts`` gives the structure."""
         donate_argnums = (0,) if donate else ()
         if self.mesh is None:
-            return jax.jit(functools.partial(fn, **kwargs), donate_argnums=donate_argnums)
-        specs = state_specs(ts)
-        mapped = jax.shard_map(functools.partial(fn, axis_name=AXIS, **kwargs), mesh=self.mesh,
-                               in_specs=(specs,), out_specs=(specs, P()))
-        return jax.jit(mapped, donate_argnums=donate_argnums)
+            return jax.jit(fn, donate_argnums=donate_argnums)
+        return jax.jit(fn, donate_argnums=donate_argnums,
+                       out_shardings=(self.shardings(ts), NamedSharding(self.mesh, REPLICATED)))

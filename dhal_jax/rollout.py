@@ -55,8 +55,9 @@ from dhal_jax.models.networks import DHALNetwork
 
 #: Order of the last axis of ``reward_terms``.
 REWARD_TERMS = tuple(TERM_WEIGHTS)
-#: Order of the last axis of ``failure_causes``: the termination causes, then a non-finite state.
-FAILURE_METRICS = tuple(f"termination/{c}" for c in CAUSES) + ("nan_reset",)
+#: Order of the last axis of ``failure_causes``: the termination causes, then a physics fault
+#: (a non-finite or blown-up state, ``envs.skateboard``).
+FAILURE_METRICS = tuple(f"termination/{c}" for c in CAUSES) + ("physics_fault",)
 
 
 class PushOverride(NamedTuple):

@@ -1,4 +1,4 @@
-"""The MJX skateboard env: shapes, jit + vmap, glide hold, timeout, NaN guard, DR, errors.
+"""The MJX skateboard env: shapes, jit + vmap, glide hold, timeout, physics faults, DR, errors.
 
 One jitted ``vmap(step)`` over 2 envs is shared by all tests (the compile dominates).
 """
@@ -73,7 +73,7 @@ def test_reset_and_step_match_obs_spec(env, pair, step_fn):
     # the step returns exactly the reset's pytree (a scan carry)
     same = jax.tree.map(lambda a, b: a.shape == b.shape and a.dtype == b.dtype, pair, out)
     assert jax.tree.structure(pair) == jax.tree.structure(out) and all(jax.tree.leaves(same))
-    for name in ("glide/feet_on_board", "push/lin_vel", "sim2real/torques", "phase", "nan_reset",
+    for name in ("glide/feet_on_board", "push/lin_vel", "sim2real/torques", "phase", "physics_fault",
                  "episode_length", "glide_indicator", "push_indicator", "termination/trunk_tilt",
                  "termination/board_tilt", "termination/yaw_diff"):
         assert name in out.metrics
@@ -140,11 +140,24 @@ def test_start_enters_the_first_episode_at_a_random_step(env, resets):
     assert np.all(np.asarray(resets.info["step"]) == 0), "reset (every later episode) starts at 0"
 
 
-def test_nan_in_one_env_resets_only_that_env(pair, step_fn):
-    qvel = pair.pipeline_state.qvel.at[0, 0].set(jnp.nan)
-    out = step_fn(pair.replace(pipeline_state=pair.pipeline_state.replace(qvel=qvel)), jnp.zeros((2, 12)))
-    np.testing.assert_array_equal(np.asarray(out.metrics["nan_reset"]), [1.0, 0.0])
+def _fault_nan_qvel(env, d):
+    return d.replace(qvel=d.qvel.at[0, 0].set(jnp.nan))
+
+
+def _fault_blown_up_qvel(env, d):       # finite, 5 km/s: far beyond any motion of the robot
+    return d.replace(qvel=d.qvel.at[0, env.idx.root_dof].set(5e3))
+
+
+def _fault_far_body(env, d):            # finite, 5 km from the origin
+    return d.replace(qpos=d.qpos.at[0, env.idx.root_qpos].set(5e3))
+
+
+@pytest.mark.parametrize("inject", [_fault_nan_qvel, _fault_blown_up_qvel, _fault_far_body])
+def test_a_physics_fault_resets_only_that_env(env, pair, step_fn, inject):
+    out = step_fn(pair.replace(pipeline_state=inject(env, pair.pipeline_state)), jnp.zeros((2, 12)))
+    np.testing.assert_array_equal(np.asarray(out.metrics["physics_fault"]), [1.0, 0.0])
     np.testing.assert_array_equal(np.asarray(out.done), [1.0, 0.0])
+    np.testing.assert_array_equal(np.asarray(out.info["truncation"]), [0.0, 0.0])
     np.testing.assert_array_equal(np.asarray(out.info["step"]), [0, 1])
     for group, reward in out.reward.items():     # the blown-up step earns nothing
         assert float(reward[0]) == 0.0, group
@@ -152,7 +165,31 @@ def test_nan_in_one_env_resets_only_that_env(pair, step_fn):
         assert float(out.metrics[f"termination/{cause}"][0]) == 0.0, cause
     for tree in (out.obs, out.reward, out.metrics, out.info["terminal_critic"]):
         assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(tree))
-    assert np.isfinite(np.asarray(out.pipeline_state.qvel)).all()
+    cfg = env.config
+    assert np.abs(np.asarray(out.pipeline_state.qvel)).max() < cfg.fault_max_qvel
+    assert np.abs(np.asarray(out.pipeline_state.xpos)).max() < cfg.fault_max_position
+    # the other env stepped as it would have alone
+    alone = step_fn(pair, jnp.zeros((2, 12)))
+    np.testing.assert_allclose(np.asarray(out.pipeline_state.qpos[1]), np.asarray(alone.pipeline_state.qpos[1]),
+                               rtol=1e-6, atol=1e-6)
+
+
+def test_fault_limits_are_far_above_normal_motion(env, pair, step_fn):
+    """Random actions for 0.5 s (falls included) stay far inside the fault limits, and so
+    does the wheels' spin when the board rolls at 5 m/s."""
+    cfg, state = env.config, pair
+    key = jax.random.PRNGKey(7)
+    peak_qvel = peak_pos = 0.0
+    for _ in range(25):
+        key, k = jax.random.split(key)
+        state = step_fn(state, jax.random.uniform(k, (2, 12), minval=-robot.ACTION_BOUND, maxval=robot.ACTION_BOUND))
+        assert not np.any(np.asarray(state.metrics["physics_fault"]))
+        peak_qvel = max(peak_qvel, float(np.abs(np.asarray(state.pipeline_state.qvel)).max()))
+        peak_pos = max(peak_pos, float(np.abs(np.asarray(state.pipeline_state.xpos)).max()))
+    assert peak_qvel < cfg.fault_max_qvel / 5, peak_qvel
+    assert peak_pos < cfg.fault_max_position / 100, peak_pos
+    wheels = [env.mj_model.geom(name).size[0] for name in robot.WHEEL_GEOMS]   # radii
+    assert 5.0 / min(wheels) < cfg.fault_max_qvel / 5
 
 
 def with_info(states, **changes):
@@ -326,4 +363,4 @@ def test_failure_reports_its_cause(env, pair, step_fn):
     np.testing.assert_array_equal(np.asarray(out.info["truncation"]), [0.0, 0.0])
     got = {c: np.asarray(out.metrics[f"termination/{c}"]).tolist() for c in CAUSES}
     assert got == {"trunk_tilt": [1.0, 0.0], "board_tilt": [1.0, 0.0], "yaw_diff": [0.0, 0.0]}
-    assert float(out.metrics["nan_reset"][0]) == 0.0
+    assert float(out.metrics["physics_fault"][0]) == 0.0

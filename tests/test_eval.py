@@ -72,7 +72,7 @@ def test_each_success_condition_is_required():
     rec["base_pos"][0, 180:] = 0.0                                     # reset pose after it
     s = ev.summarize(initial, rec)
     assert s["falls"] == 1 and s["success_rate"] == 0.0 and _failed(initial, rec) == {"fall"}
-    assert s["fall_causes"] == {"trunk_tilt": 0, "board_tilt": 0, "yaw_diff": 1, "non_finite": 0}
+    assert s["fall_causes"] == {"trunk_tilt": 0, "board_tilt": 0, "yaw_diff": 1, "physics_fault": 0}
     np.testing.assert_allclose(s["mean_distance"], 6.0 * 180 / 200, rtol=1e-5)
 
 

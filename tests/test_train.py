@@ -18,7 +18,7 @@ from dhal_jax.training.step import get_trainer
 
 GROUPS = ("glide", "push", "sim2real")
 DOCUMENTED_KEYS = (
-    "iteration", "env_steps", "env_steps_per_s", "seconds", "reward/total", "nan_reset",
+    "iteration", "env_steps", "env_steps_per_s", "seconds", "reward/total", "physics_fault",
     "episode/count", "phase", "glide_indicator", "push_indicator",
     "glide/on_board", "glide/speed", "push/tracking", "push/contact", "sim2real/alive",
     "learner/policy_loss", "learner/entropy", "learner/approx_kl", "learner/lr",
@@ -63,7 +63,7 @@ def test_metrics_have_documented_keys_and_finite_values(short_run):
         for g in ("glide", "push"):
             terms = sum(v for k, v in r.items() if k.startswith(f"{g}/"))
             assert r[f"reward/{g}"] == pytest.approx(terms, rel=1e-5, abs=1e-7)
-        assert r["nan_reset"] == 0
+        assert r["physics_fault"] == 0
 
 
 def test_episode_statistics_count_each_timeout_once(short_run):

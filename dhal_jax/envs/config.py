@@ -115,6 +115,9 @@ class EnvConfig:
     max_trunk_tilt: float = 1.3
     max_board_tilt: float = 1.2
     max_yaw_diff: float = 0.8
+    # --- physics faults (that env alone is reset, metric physics_fault, its step weighs 0) ---
+    fault_max_qvel: float = 1000.0      # rad/s or m/s, any dof: wheels spin ~150 rad/s at 5 m/s
+    fault_max_position: float = 1000.0  # m, any body coordinate: a 20 s episode covers ~100 m at 5 m/s
     # --- reset ---
     glide_reset_fraction: float = 0.5
 
@@ -132,6 +135,8 @@ class EnvConfig:
         check(isinstance(self.contact_pairs_off, tuple)
               and all(isinstance(n, str) for n in self.contact_pairs_off),
               f"contact_pairs_off must be contact pair names, got {self.contact_pairs_off!r}")
+        check(self.fault_max_qvel > 0, f"fault_max_qvel must be > 0, got {self.fault_max_qvel}")
+        check(self.fault_max_position > 0, f"fault_max_position must be > 0, got {self.fault_max_position}")
         check(0.0 <= self.glide_reset_fraction <= 1.0,
               f"glide_reset_fraction must be in [0, 1], got {self.glide_reset_fraction}")
         for name in ("cmd_vx_range", "cmd_yaw_range", "friction_range", "added_mass_range",

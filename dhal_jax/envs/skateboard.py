@@ -15,9 +15,11 @@ sampled at reset and kept in ``info["dr"]``) enters through a per-env ``mjx.Mode
 (``env_model``): friction of every contact pair, trunk mass and COM, servo gains.
 
 Episodes end on failure (``termination.termination_causes``, each cause reported as the
-0/1 metric ``termination/<cause>`` of the failing step), on a non-finite physics state
-(reset of that env only, ``metrics["nan_reset"]``; counted as a failure, since the
-policy's actions usually cause it), or on timeout (``info["truncation"]`` = 1: PPO
+0/1 metric ``termination/<cause>`` of the failing step), on a physics fault (``fault``: a
+non-finite state, or a blown-up one, |qvel| above ``fault_max_qvel`` or a body coordinate
+beyond ``fault_max_position``; that env alone is reset, ``metrics["physics_fault"]`` = 1,
+the step earns nothing and is no tilt failure, and the trainer gives it weight 0 in every
+loss, ``training.update``), or on timeout (``info["truncation"]`` = 1: PPO
 bootstraps with ``info["terminal_critic"]``). Ended envs restart from a fresh ``reset``;
 ``reward``, ``done``, ``metrics`` and ``obs["dynamics"]`` stay those of the ended step.
 
@@ -120,6 +122,14 @@ class SkateboardEnv:
         d, _ = jax.lax.scan(body, d, jnp.arange(self.config.decimation))
         return d
 
+    def fault(self, d, sim) -> jax.Array:
+        """A physics fault after a step: a non-finite state, or one blown up beyond any motion
+        of the robot and board (``fault_max_qvel``, ``fault_max_position``)."""
+        cfg = self.config
+        blown = ((jnp.max(jnp.abs(d.qvel)) > cfg.fault_max_qvel)
+                 | (jnp.max(jnp.abs(d.xpos)) > cfg.fault_max_position))
+        return ~(_finite(d.qpos) & _finite(d.qvel) & _finite(sim)) | blown
+
     def _push(self, d, step, key):
         """Random horizontal trunk-velocity kick every ``push_interval_s`` (domain rand.)."""
         cfg = self.config
@@ -139,10 +149,10 @@ class SkateboardEnv:
         dynamics = jnp.concatenate([clean_frame(sim, pv), contacts.free_feet])
         return actor, critic, dynamics
 
-    def _metrics(self, terms, phase, command, nan_reset, episode_length, causes):
+    def _metrics(self, terms, phase, command, physics_fault, episode_length, causes):
         out = dict(terms)
         out.update(phase=phase_value(phase, command, self.config), glide_indicator=phase.glide,
-                   push_indicator=phase.push, nan_reset=nan_reset, episode_length=episode_length)
+                   push_indicator=phase.push, physics_fault=physics_fault, episode_length=episode_length)
         out.update({f"termination/{c}": causes[c] for c in CAUSES})
         return {k: jnp.asarray(v, jnp.float32) for k, v in out.items()}
 
@@ -200,7 +210,7 @@ class SkateboardEnv:
         with jax.named_scope("physics"):
             d = self.physics(d, info["dr"], info["target"], target)
         sim = read_frame(d, self.idx)
-        bad = ~(_finite(d.qpos) & _finite(d.qvel) & _finite(sim))
+        bad = self.fault(d, sim)
         sim = _select(bad, fresh.info["sim"], sim)
 
         command = info["command"]

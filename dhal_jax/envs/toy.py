@@ -18,7 +18,9 @@ automatically. Sizes (``ObsSpec``): actor frame = v, command, sin/cos phase, las
 dynamics = clean v, sin/cos phase + the contact flag; critic = privileged state.
 
 ``nan_reward_after_steps`` poisons the glide reward with NaN once an env has taken that many
-steps in total (a test hook for the trainer's NaN stop; -1 disables it).
+steps in total (a test hook for the trainer's NaN stop; -1 disables it). A non-finite speed
+is a physics fault, as in the skateboard world: the env is reset, ``metrics["physics_fault"]``
+is 1 and the step earns nothing.
 
 Usage: ``env = make_toy("toy_hybrid", history_len=20)``; ``env.reset(key)``, ``env.step(s, a)``.
 """
@@ -170,7 +172,7 @@ class ToyHybridEnv:
         reward = {g: zero for g in GROUPS}
         metrics = {f"{g}/{n}": zero for g in GROUPS for n in REWARD_WEIGHTS[g]}
         metrics.update(phase=self._phase(p), glide_indicator=zero, push_indicator=zero,
-                       nan_reset=zero, episode_length=p.t.astype(jnp.float32))
+                       physics_fault=zero, episode_length=p.t.astype(jnp.float32))
         return State(pipeline_state=p, obs=obs, reward=reward, done=zero, metrics=metrics,
                      info={"truncation": zero, "terminal_critic": critic})
 
@@ -184,8 +186,10 @@ class ToyHybridEnv:
         key, k_reset, k_noise = jax.random.split(p.key, 3)
         new = p.replace(v=p.v + c.dt * accel, contact=contact, t=p.t + 1,
                         steps_total=p.steps_total + 1, last_action=action, key=key)
-        reward, metrics = self._rewards(p, new, action)
         bad = ~jnp.isfinite(new.v)
+        new = new.replace(v=jnp.where(bad, 0.0, new.v))   # a fault's frame is of no real state
+        reward, metrics = self._rewards(p, new, action)
+        reward = {g: jnp.where(bad, 0.0, r) for g, r in reward.items()}
         failed = (jnp.abs(new.v) > c.max_speed) | bad
         timeout = new.t >= c.episode_steps
         done = (failed | timeout).astype(jnp.float32)
@@ -194,7 +198,7 @@ class ToyHybridEnv:
         critic = self._critic(new)
         obs = {"actor": jnp.concatenate([state.obs["actor"][1:], frame[None]], axis=0),
                "critic": critic, "dynamics": self._dynamics(new)}
-        metrics.update(nan_reset=bad.astype(jnp.float32), episode_length=new.t.astype(jnp.float32))
+        metrics.update(physics_fault=bad.astype(jnp.float32), episode_length=new.t.astype(jnp.float32))
         stepped = State(pipeline_state=new, obs=obs, reward=reward, done=done, metrics=metrics,
                         info={"truncation": truncation, "terminal_critic": critic})
         fresh = self._observe_reset(self._initial(k_reset, new.steps_total))

@@ -5,7 +5,8 @@ checkpoint. Record keys of ``metrics.jsonl`` (``chunk_records``): ``iteration`` 
 ``env_steps`` (total after it), ``env_steps_per_s`` and ``seconds`` (host-side, per chunk),
 ``reward/<group>`` and ``reward/total`` (mean per env step), every env metric
 (``glide/<term>``, ``push/<term>``, ``sim2real/<term>``, ``phase``, indicators; mean per
-step), ``nan_reset`` (env resets after NaN in the iteration), ``termination/<cause>``
+step), ``physics_fault`` (env resets after a non-finite or blown-up physics state in the
+iteration; those steps carry no weight in the update), ``termination/<cause>``
 (episodes failed by ``trunk_tilt``, ``board_tilt`` or ``yaw_diff`` in the iteration; one
 failure can have several causes), ``learner/<name>`` (from ``training.update.update``:
 ``policy_loss``, ``value_loss/<critic>``, ``entropy``, ``approx_kl``, ``clip_fraction``,

@@ -1,8 +1,11 @@
 """The pure training step: rollout, GAE, PPO + dynamics update, ``chunk`` iterations in one scan.
 
 The iteration (Fig. 3): ``num_steps`` of ``learner.act`` + vmapped ``env.step`` in a
-``lax.scan`` (``rollout``), then ``training.update.update`` (per-critic GAE, PPO epochs,
-dynamics loss); ``train_chunk`` scans ``length`` iterations. All randomness comes from
+``lax.scan`` (``rollout``, ``collect``), then ``training.update.update`` (per-critic GAE,
+PPO epochs, dynamics loss; ``learn``); ``train_chunk`` scans ``length`` iterations. On
+several devices the two halves run in their own ``parallel.Placement.map`` inside the one
+jitted chunk; on one device it is a plain jit. A step whose physics faulted (metric
+``physics_fault``) enters the batch with weight 0. All randomness comes from
 ``TrainState.key``: per env and step keys are ``fold_in``s of a global env index, so results
 do not depend on how envs are split over devices. ``Trainer`` holds the jitted chunks of one
 config (``parallel.Placement``); ``get_trainer`` shares them between configs that differ
@@ -94,7 +97,7 @@ def _stack_groups(d: dict):
 
 def is_count_metric(key: str) -> bool:
     """Env metrics logged as counts per iteration (summed over envs and steps), not means."""
-    return key == "nan_reset" or key.startswith("termination/")
+    return key == "physics_fault" or key.startswith("termination/")
 
 
 def rollout_step(params, k_roll, env_ids, env, lcfg, carry, t):
@@ -105,7 +108,7 @@ def rollout_step(params, k_roll, env_ids, env, lcfg, carry, t):
     with jax.named_scope("act"):
         action, info = jax.vmap(learner_lib.act, in_axes=(None, 0, 0, None))(params, obs, keys, lcfg)
     with jax.named_scope("env_step"):
-        nxt = parallel.match_varying(vmap_envs(env.step, env_state, action), env_state)
+        nxt = vmap_envs(env.step, env_state, action)
     reward = _stack_groups(nxt.reward)
     done = nxt.done
     ep_ret = ep_ret + reward
@@ -119,7 +122,8 @@ def rollout_step(params, k_roll, env_ids, env, lcfg, carry, t):
     out = dict(obs=obs, action=info["raw_action"], mode=info["mode"], log_prob=info["log_prob"],
                value=info["values"],
                reward=reward, done=done, truncation=nxt.info["truncation"],
-               next_dynamics=nxt.obs["dynamics"], terminal_critic=nxt.info["terminal_critic"])
+               next_dynamics=nxt.obs["dynamics"], terminal_critic=nxt.info["terminal_critic"],
+               weight=1.0 - nxt.metrics["physics_fault"])
     ep_ret = ep_ret * (1.0 - done)[:, None]
     ep_len = ep_len * (1.0 - done)
     return (nxt, ep_ret, ep_len), (out, metrics, sums)
@@ -135,38 +139,72 @@ def rollout(ts: TrainState, key, env, cfg: TrainConfig):
     return carry, out, metrics, sums
 
 
-def train_iteration(ts: TrainState, env, cfg: TrainConfig, axis_name=None):
-    """One PPO iteration: rollout, GAE + epochs + dynamics loss (``training.update.update``)."""
-    key, k_roll, k_update = jax.random.split(ts.key, 3)
-    (env_state, ep_ret, ep_len), out, metrics, sums = rollout(ts, k_roll, env, cfg)
+def _reduce(metrics: dict, sums: dict, axis_name):
+    """Means averaged and sums added over devices (identity on one device)."""
+    if axis_name is not None:
+        metrics, sums = jax.lax.pmean(metrics, axis_name), jax.lax.psum(sums, axis_name)
+    return {**metrics, **sums}
+
+
+def collect(ts: TrainState, key, env, cfg: TrainConfig, axis_name=None):
+    """The rollout of the local envs as the update's ``Transition`` (a physics fault's step
+    has weight 0, ``envs.skateboard``); returns ``((env_state, episode_return,
+    episode_length), batch, metrics)``, the metrics reduced over ``axis_name``."""
+    carry, out, metrics, sums = rollout(ts, key, env, cfg)
     params, lcfg = ts.learner.params, cfg.learner
     batch = Transition(
         obs=out["obs"], action=out["action"], log_prob=out["log_prob"], value=out["value"],
         reward=out["reward"], done=out["done"], truncation=out["truncation"],
-        next_dynamics=out["next_dynamics"], mode=out["mode"],
+        next_dynamics=out["next_dynamics"], mode=out["mode"], weight=out["weight"],
         bootstrap_value=learner_lib.values(params, out["terminal_critic"], lcfg),
-        last_value=learner_lib.values(params, env_state.obs["critic"], lcfg))
-    ls, lmetrics = update(ts.learner, batch, k_update, lcfg, axis_name=axis_name)
-    metrics.update({f"learner/{k}": jnp.mean(v) for k, v in lmetrics.items()})
-    if axis_name is not None:
-        metrics = jax.lax.pmean(metrics, axis_name)
-        sums = jax.lax.psum(sums, axis_name)
-    metrics.update(sums)
+        last_value=learner_lib.values(params, carry[0].obs["critic"], lcfg))
+    return carry, batch, _reduce(metrics, sums, axis_name)
+
+
+def learn(ls, batch: Transition, key, cfg: TrainConfig, axis_name=None):
+    """``training.update.update`` of the learner on ``batch``; metrics as ``learner/<name>``."""
+    ls, metrics = update(ls, batch, key, cfg.learner, axis_name=axis_name)
+    return ls, {f"learner/{k}": v for k, v in metrics.items()}
+
+
+#: ``Transition`` specs of a rollout split over devices along its env axis.
+BATCH_SPECS = Transition(**{f.name: parallel.TIME_ENV for f in dataclasses.fields(Transition)}).replace(
+    last_value=parallel.ENV)
+CARRY_SPECS = (parallel.ENV,) * 3
+
+
+def _mapped_collect(placement, ts, env, cfg):
+    """``collect`` per device; MJX cannot be traced with vma checks (``parallel``)."""
+    rep = parallel.REPLICATED
+    return placement.map(functools.partial(collect, env=env, cfg=cfg), (parallel.state_specs(ts), rep),
+                         (CARRY_SPECS, BATCH_SPECS, rep), check_vma=False)
+
+
+def train_iteration(ts: TrainState, env, cfg: TrainConfig, placement=None):
+    """One PPO iteration: ``collect`` (the rollout), then ``learn`` (GAE + epochs + dynamics
+    loss); on several devices (``placement``, default one) each in its own ``Placement.map``
+    (``parallel`` module docstring)."""
+    placement = placement or parallel.Placement()
+    key, k_roll, k_update = jax.random.split(ts.key, 3)
+    (env_state, ep_ret, ep_len), batch, metrics = _mapped_collect(placement, ts, env, cfg)(ts, k_roll)
+    rep = parallel.REPLICATED
+    learn_fn = placement.map(functools.partial(learn, cfg=cfg), (rep, BATCH_SPECS, rep), (rep, rep))
+    ls, lmetrics = learn_fn(ts.learner, batch, k_update)
     ts = ts.replace(learner=ls, env_state=env_state, key=key, iteration=ts.iteration + 1,
                     episode_return=ep_ret, episode_length=ep_len)
-    return ts, metrics
+    return ts, {**metrics, **lmetrics}
 
 
-def train_chunk(ts: TrainState, env, cfg: TrainConfig, length: int, axis_name=None):
+def train_chunk(ts: TrainState, env, cfg: TrainConfig, length: int, placement=None):
     """``length`` iterations in one ``lax.scan``; metrics stacked per iteration."""
-    body = functools.partial(_scan_iteration, env, cfg, axis_name)
+    body = functools.partial(_scan_iteration, env, cfg, placement)
     out, metrics = jax.lax.scan(body, ts, None, length=length)
     # strong dtypes out as in, so the next call hits the compile cache
     return jax.tree.map(lambda new, old: jnp.asarray(new, old.dtype), out, ts), metrics
 
 
-def _scan_iteration(env, cfg, axis_name, ts, _):
-    return train_iteration(ts, env, cfg, axis_name)
+def _scan_iteration(env, cfg, placement, ts, _):
+    return train_iteration(ts, env, cfg, placement)
 
 
 class Trainer:
@@ -203,7 +241,8 @@ class Trainer:
 
     def _chunk_fn(self, ts: TrainState, length: int):
         if length not in self._chunks:
-            fn = functools.partial(train_chunk, env=self.env, cfg=self.cfg, length=length)
+            fn = functools.partial(train_chunk, env=self.env, cfg=self.cfg, length=length,
+                                   placement=self.placement)
             self._chunks[length] = self.placement.jit(fn, ts)
         return self._chunks[length]
 
@@ -228,8 +267,8 @@ class Trainer:
 
     def _rollout_fn(self, ts: TrainState):
         if self._rollouts is None:
-            self._rollouts = self.placement.jit(_rollout_only, ts, env=self.env, cfg=self.cfg,
-                                                donate=False)
+            fn = functools.partial(_rollout_only, env=self.env, cfg=self.cfg, placement=self.placement)
+            self._rollouts = self.placement.jit(fn, ts, donate=False)
         return self._rollouts
 
     def rollout_only(self, ts: TrainState):
@@ -244,10 +283,8 @@ class Trainer:
         return time.perf_counter() - start
 
 
-def _rollout_only(ts, env, cfg, axis_name=None):
-    (env_state, ep_ret, ep_len), _, metrics, _ = rollout(ts, ts.key, env, cfg)
-    if axis_name is not None:
-        metrics = jax.lax.pmean(metrics, axis_name)
+def _rollout_only(ts, env, cfg, placement):
+    (env_state, ep_ret, ep_len), _, metrics = _mapped_collect(placement, ts, env, cfg)(ts, ts.key)
     return ts.replace(env_state=env_state, episode_return=ep_ret, episode_length=ep_len), metrics
 
 

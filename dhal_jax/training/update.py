@@ -12,6 +12,12 @@ Gradient routing (appendix C): two losses, two optimisers over overlapping param
 Both gradients are taken at the same parameters in every minibatch, each clipped to
 ``max_grad_norm``, and the encoders receive the sum of both updates. The actor reads the
 mode one-hot under stop_gradient, so the PPO loss never reaches the selector.
+
+Physics faults: a step whose physics faulted (``Transition.weight`` 0) is in no loss. Every
+mean over samples (surrogate, value losses, entropy, KL, clip fraction, the advantage
+statistics, the dynamics terms, mode usage) is weighted, and the weights are normalised over
+all devices (``ppo.losses.normalise_weights``), so the pmean-ed gradients are those of the
+whole batch without the faulty samples.
 """
 
 from typing import Optional
@@ -39,6 +45,10 @@ class Transition:
     truncation: (T, N); next_dynamics: (T, N, dynamics + contacts).
     mode (optional): (T, N) int, ``info["mode"]`` of ``act``; the actor latent in the update
     uses it (as at rollout); when None the update uses the automaton's argmax mode.
+    weight (optional): (T, N), 0 for a step whose physics faulted (``metrics["physics_fault"]``
+    of the env), else 1; None: all 1. A weight-0 step is in no loss, no advantage statistic
+    and no metric (``prepare_samples``); only its ``value`` (the critic at the state the fault
+    started from) is read, by the GAE of the steps before it (``ppo.gae``).
     """
 
     obs: dict
@@ -52,6 +62,7 @@ class Transition:
     bootstrap_value: jax.Array
     last_value: jax.Array
     mode: Optional[jax.Array] = None
+    weight: Optional[jax.Array] = None
 
 
 def merge_rewards(reward: jax.Array, cfg: LearnerConfig) -> jax.Array:
@@ -78,28 +89,33 @@ class Minibatch:
     advantage: jax.Array    # (M,) normalised, weighted
     next_dynamics: jax.Array
     mode: jax.Array         # (M,) int
+    weight: jax.Array       # (M,) 0 (a physics fault: out of every loss) or 1
 
 
-def ppo_loss(params: Params, mb: Minibatch, cfg: LearnerConfig):
-    """Surrogate + value_coef x sum of clipped value losses - entropy_coef x entropy (eq. 19)."""
+def ppo_loss(params: Params, mb: Minibatch, cfg: LearnerConfig, axis_name: Optional[str] = None):
+    """Surrogate + value_coef x sum of clipped value losses - entropy_coef x entropy (eq. 19),
+    each a mean over the samples weighted by ``mb.weight`` (over all devices of ``axis_name``)."""
     history, critic = mb.obs["actor"], mb.obs["critic"]
+    w = losses.normalise_weights(mb.weight, axis_name)
     onehot = jax.nn.one_hot(mb.mode, cfg.num_modes)
     dist = apply_network(params, cfg, "policy", history, critic, onehot)
     log_prob = dist.log_prob(mb.action)
-    surrogate, clip_fraction = losses.clipped_surrogate(log_prob, mb.log_prob, mb.advantage, cfg.clip_param)
+    surrogate, clip_fraction = losses.clipped_surrogate(log_prob, mb.log_prob, mb.advantage, cfg.clip_param, w)
     value_losses = losses.clipped_value_loss(apply_network(params, cfg, "value", critic), mb.value, mb.returns,
-                                             cfg.clip_param)
-    entropy = jnp.mean(dist.entropy())
+                                             cfg.clip_param, w)
+    entropy = losses.weighted_mean(dist.entropy(), w)
     loss = surrogate + cfg.value_coef * jnp.sum(value_losses) - cfg.entropy_coef * entropy
     metrics = {"policy_loss": surrogate, "entropy": entropy, "clip_fraction": clip_fraction,
-               "approx_kl": losses.approx_kl(log_prob, mb.log_prob)}
+               "approx_kl": losses.approx_kl(log_prob, mb.log_prob, w)}
     for name, v in zip(cfg.critic_names, value_losses):
         metrics[f"value_loss/{name}"] = v
     return loss, metrics
 
 
-def dynamics_loss(params: Params, history: jax.Array, target: jax.Array, key: jax.Array, cfg: LearnerConfig):
-    """L_DHA = MSE + contact_coef BCE + vae_beta KL + mode_entropy_coef H(p) (eqs. 8-9).
+def dynamics_loss(params: Params, history: jax.Array, target: jax.Array, key: jax.Array, cfg: LearnerConfig,
+                  weight: Optional[jax.Array] = None, axis_name: Optional[str] = None):
+    """L_DHA = MSE + contact_coef BCE + vae_beta KL + mode_entropy_coef H(p) (eqs. 8-9), means
+    over the samples weighted by ``weight`` (leading shape of ``history``; None: plain means).
 
     The mode is a straight-through categorical sample gating every mode's decoder output
     (eq. 7; each mode decodes a sample of its own latent) and KL, so the automaton learns
@@ -115,20 +131,22 @@ def dynamics_loss(params: Params, history: jax.Array, target: jax.Array, key: ja
                                     target, params.obs_spec.dynamics)
     kl = select_mode(onehot, gaussian_kl(mu, logvar)[..., None])[..., 0]
     entropy = mode_entropy(logits)
-    mse, bce, kl, entropy = (jnp.mean(x) for x in (mse, bce, kl, entropy))
+    w = None if weight is None else losses.normalise_weights(weight, axis_name)
+    mse, bce, kl, entropy = (losses.weighted_mean(x, w) for x in (mse, bce, kl, entropy))
     loss = mse + cfg.contact_coef * bce + cfg.vae_beta * kl + cfg.mode_entropy_coef * entropy
     if cfg.mode_balance_coef:
-        loss = loss + cfg.mode_balance_coef * mode_imbalance(logits)
-    usage = jnp.mean(greedy_mode(logits).reshape(-1, cfg.num_modes), axis=0)
+        loss = loss + cfg.mode_balance_coef * mode_imbalance(logits, w)
+    usage = losses.weighted_mean(greedy_mode(logits), w, axis=tuple(range(logits.ndim - 1)))
     metrics = {"dynamics/mse": mse, "dynamics/bce": bce, "dynamics/kl": kl, "mode_entropy": entropy}
     for i in range(cfg.num_modes):
         metrics[f"mode_usage/{i}"] = usage[i]
     return loss, metrics
 
 
-def mode_imbalance(logits: jax.Array) -> jax.Array:
-    """log K - H(mean p over the batch): 0 when the modes are used equally on average."""
-    mean_p = jnp.mean(jax.nn.softmax(logits, axis=-1).reshape(-1, logits.shape[-1]), axis=0)
+def mode_imbalance(logits: jax.Array, weight: Optional[jax.Array] = None) -> jax.Array:
+    """log K - H(mean p over the batch): 0 when the modes are used equally on average
+    (``weight``: normalised per-sample weights of that mean, ``ppo.losses``)."""
+    mean_p = losses.weighted_mean(jax.nn.softmax(logits, axis=-1), weight, axis=tuple(range(logits.ndim - 1)))
     return jnp.log(logits.shape[-1]) + jnp.sum(mean_p * jnp.log(mean_p + 1e-12))
 
 
@@ -144,10 +162,10 @@ def minibatch_step(carry, mb_and_key, cfg: LearnerConfig, axis_name: Optional[st
     params, opt_state, lr = carry
     mb, key = mb_and_key
     with jax.named_scope("ppo_grad"):
-        ppo_grads, ppo_metrics = jax.grad(ppo_loss, has_aux=True)(params, mb, cfg)
+        ppo_grads, ppo_metrics = jax.grad(ppo_loss, has_aux=True)(params, mb, cfg, axis_name)
     with jax.named_scope("dynamics_grad"):
         dyn_grads, dyn_metrics = jax.grad(dynamics_loss, has_aux=True)(
-            params, mb.obs["actor"], mb.next_dynamics, key, cfg)
+            params, mb.obs["actor"], mb.next_dynamics, key, cfg, mb.weight, axis_name)
     ppo_grads = losses.pmean(param_groups(ppo_grads.network, PPO_GROUPS), axis_name)
     dyn_grads = losses.pmean(param_groups(dyn_grads.network, DYNAMICS_GROUPS), axis_name)
     metrics = losses.pmean({**ppo_metrics, **dyn_metrics}, axis_name)
@@ -168,21 +186,37 @@ def _flatten(x: jax.Array) -> jax.Array:
     return x.reshape((-1,) + x.shape[2:])
 
 
+def _zero_where_masked(tree, valid: jax.Array):
+    """Leaves of ``tree`` (leading dims those of ``valid``) set to 0 where ``valid`` is False."""
+    def zero(x):
+        keep = valid.reshape(valid.shape + (1,) * (x.ndim - valid.ndim))
+        return jnp.where(keep, x, jnp.zeros_like(x))
+    return jax.tree.map(zero, tree)
+
+
 def prepare_samples(params: Params, batch: Transition, cfg: LearnerConfig, axis_name: Optional[str] = None):
-    """GAE per group, normalised and weighted advantages, flattened to M = T x N samples."""
+    """GAE per group, normalised and weighted advantages, flattened to M = T x N samples.
+
+    Weight-0 steps (``Transition.weight``) are left out of the GAE (``ppo.gae``) and the
+    advantage statistics, and their samples are zeroed: whatever they held (even NaN) reaches
+    no network, loss or gradient.
+    """
     g = cfg.num_critics
+    weight = jnp.ones(batch.done.shape, jnp.float32) if batch.weight is None else batch.weight
+    valid = weight > 0
     adv, returns = gae(merge_rewards(batch.reward, cfg), batch.value[..., :g], batch.done, batch.truncation,
-                       batch.bootstrap_value[..., :g], batch.last_value[..., :g], cfg.gamma, cfg.lam)
-    adv = losses.normalise_advantages(adv, cfg.adv_eps, axis_name)
+                       batch.bootstrap_value[..., :g], batch.last_value[..., :g], cfg.gamma, cfg.lam, weight)
+    adv = losses.normalise_advantages(adv, cfg.adv_eps, axis_name, weight)
+    obs = _zero_where_masked(batch.obs, valid)
     if batch.mode is None:
-        mode = jnp.argmax(apply_network(params, cfg, "mode_logits", batch.obs["actor"]), axis=-1)
+        mode = jnp.argmax(apply_network(params, cfg, "mode_logits", obs["actor"]), axis=-1)
     else:
         mode = batch.mode
     samples = Minibatch(
-        obs=batch.obs, action=batch.action, log_prob=batch.log_prob, value=batch.value[..., :g],
+        obs=obs, action=batch.action, log_prob=batch.log_prob, value=batch.value[..., :g],
         returns=returns, advantage=losses.combine_advantages(adv, advantage_weights(cfg)),
-        next_dynamics=batch.next_dynamics, mode=mode.astype(jnp.int32))
-    return jax.tree.map(_flatten, samples)
+        next_dynamics=batch.next_dynamics, mode=mode.astype(jnp.int32), weight=weight)
+    return jax.tree.map(_flatten, _zero_where_masked(samples, valid))
 
 
 def update(ls: LearnerState, batch: Transition, key: jax.Array, cfg: LearnerConfig,
