@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from dhal_jax import criteria as cr
+from dhal_jax.config_utils import ConfigError
 from dhal_jax import eval as ev
 from rollout_fakes import ideal_episode
 
@@ -123,9 +124,9 @@ def test_longest_run_and_holds():
 
 
 def test_criteria_config_is_checked():
-    with pytest.raises(ev.ConfigError, match="max_trunk_angvel"):
+    with pytest.raises(ConfigError, match="max_trunk_angvel"):
         cr.Criteria(max_trunk_angvel=0.0)
-    with pytest.raises(ev.ConfigError, match="min_wheels_down"):
+    with pytest.raises(ConfigError, match="min_wheels_down"):
         cr.Criteria(min_wheels_down=5)
 
 
