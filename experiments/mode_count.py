@@ -89,8 +89,8 @@ def body(args) -> int:
                         "scenarios": list(args.scenarios)},
                "modes": per_k, "claim": claim(final), **campaign.provenance("experiments/mode_count.py")}
     header = ["K", "final dynamics MSE, mean [min, max]"] + [f"{s} success %" for s in args.scenarios]
-    rows = [[v["num_modes"], campaign.mean_range(v["final_dynamics_mse"])] + [campaign.percent(v["success"][s]) for s in args.scenarios]
-            for v in per_k.values()]
+    rows = [[v["num_modes"], campaign.mean_range(v["final_dynamics_mse"])]
+            + [campaign.percent(v["success"][s]) for s in args.scenarios] for v in per_k.values()]
     table = (f"Dynamics-prediction loss against K (cf. paper Fig. 7): preset {args.preset}, "
              f"{args.iterations} iterations for every K, seeds {','.join(map(str, args.seeds))}.\n\n"
              + campaign.markdown_table(header, rows))

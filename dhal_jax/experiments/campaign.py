@@ -224,7 +224,8 @@ def run_evaluations(tasks: list, jobs: int) -> None:
             running.append((t, subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL)))
         t, proc = running.pop(0)
         if proc.wait() != 0:
-            raise ExperimentError(f"{t.tool} evaluation of {t.checkpoint} in {t.scenario} failed (exit {proc.returncode})")
+            raise ExperimentError(f"{t.tool} evaluation of {t.checkpoint} in {t.scenario} failed "
+                                  f"(exit {proc.returncode})")
 
 
 def evaluate_groups(args, variants, episodes: dict) -> dict:

@@ -7,22 +7,34 @@ excited), switched by an observed, slowly drifting variable s (like the skateboa
 mode = floor(s), the automaton's guard. The learner's automaton (paper-size selector MLP,
 straight-through categorical one-hot) and K per-mode beta-VAEs are fitted with the training
 ``dynamics_loss`` (MSE + beta KL + minimised H(p), plus the small ``mode_balance_coef``),
-unsupervised, with K = 1 and K = 3. The VAEs are made linear and small here
-(``vae_linear``, no convolutions, latent 4): each mode's predictor is then affine in the
+unsupervised, for each K in ``--modes`` (default 1, 2, 3, 4). The VAEs are made linear and
+small here (``vae_linear``, no convolutions, latent 4): each mode's predictor is then affine in the
 history window, so one VAE cannot represent three (A_m, b_m) while three can; the flexible
 paper-size VAEs could each model every mode from the history, leaving nothing to drive the
 partition towards the true modes. Each K is fitted from ``restarts`` initialisations and the
 fit with the lowest training MSE is kept (unsupervised model selection: a single
 straight-through fit sometimes locks into a partition that merges two modes).
 
-``python -m dhal_jax.experiments.slds`` prints JSON {"K1": {...}, "K3": {...}} with
-``mode_accuracy`` (argmax mode vs the true mode of each transition, best label matching) and
-``prediction_mse`` (next state, VAE mean latent) on held-out sequences.
+``python -m dhal_jax.experiments.slds [--modes 1,2,3,4] [--out DIR] [key=value ...]`` prints
+JSON (the config, the noise floor noise^2, and per K on held-out sequences: ``mode_accuracy``,
+the argmax mode against the true mode of each transition under ``best_label_map``;
+``prediction_mse``, next state from the VAE mean latent; ``mode_usage``; ``label_map``).
+``--out DIR`` writes it to ``DIR/slds_seed<seed>.json`` and draws
+``DIR/mode_identification_seed<seed>.png`` (three held-out sequences: the state, the true
+modes and each K's identified modes on the true labels).
 
-Measured with the defaults (CPU): seed 0: K3 accuracy 0.949, MSE 0.0175 vs K1 0.0327 (0.54x);
-seed 1: 0.974, 0.0172 vs 0.0367 (0.47x); seed 2: 0.978, 0.0179 vs 0.0342 (0.52x). The noise
-floor is 0.0098 (noise^2), a least-squares affine fit of the window 0.035. The paper's claim
-(K = 3 recovers the true modes and predicts better than K = 1) is reproduced.
+Measured with the defaults (CPU; docs/results/slds/), accuracy / MSE:
+
+    seed   K = 1          K = 2          K = 3          K = 4
+    0      0.342 0.0327   0.650 0.0200   0.953 0.0163   0.827 0.0175
+    1      0.339 0.0367   0.656 0.0219   0.972 0.0177   0.831 0.0206
+    2      0.335 0.0342   0.655 0.0213   0.976 0.0181   0.843 0.0191
+
+The noise floor is 0.0098 (noise^2), a least-squares affine fit of the window 0.035. The
+paper's claim (K = 3 recovers the true modes and predicts better than K = 1) is reproduced;
+K = 2 lies between; K = 4 (all four modes kept in use by ``mode_balance_coef``) predicts
+about as well as K = 3, slightly worse on every seed, its extra mode splitting and mixing
+true modes.
 """
 
 import dataclasses
