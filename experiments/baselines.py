@@ -136,8 +136,6 @@ def body(args) -> int:
     plot_seed_bands(args.out / "training_rewards.png", panels, "iteration",
                     f"Reward per step during training (cf. paper Fig. 8)\n{args.preset}, {args.iterations} "
                     f"iterations, {len(args.seeds)} seeds: mean, min to max")
-    print(table, end="")
-    print(f"results: {args.out / 'results.json'}")
     return 0
 
 

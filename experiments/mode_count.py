@@ -99,8 +99,6 @@ def body(args) -> int:
                     "iteration", f"Dynamics-prediction loss by number of modes K (cf. paper Fig. 7)\n"
                     f"{args.preset}, {args.iterations} iterations, {len(args.seeds)} seeds: mean, min to max",
                     log_y=True)
-    print(table, end="")
-    print(f"results: {args.out / 'results.json'}")
     return 0
 
 

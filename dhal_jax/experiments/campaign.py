@@ -325,10 +325,13 @@ def markdown_table(header: list, rows: list) -> str:
 
 
 def write_results(out: Path, results: dict, table: str) -> None:
-    """``out/results.json`` and ``out/results.md`` (the table)."""
+    """``out/results.json`` and ``out/results.md`` (the table); prints the table and where
+    the results are."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     (out / "results.md").write_text(table)
+    print(table, end="")
+    print(f"results: {out / 'results.json'}")
 
 
 def main_frame(parse, body) -> int:
