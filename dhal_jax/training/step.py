@@ -116,7 +116,7 @@ def rollout_step(params, k_roll, env_ids, env, lcfg, carry, t):
     metrics = {f"reward/{g}": jnp.mean(nxt.reward[g]) for g in GROUPS}
     counted = {k for k in nxt.metrics if is_count_metric(k)}
     metrics.update({k: jnp.mean(v) for k, v in nxt.metrics.items() if k not in counted | {"episode_length"}})
-    sums = {k: jnp.sum(nxt.metrics[k]) for k in counted}
+    sums = {k: jnp.sum(nxt.metrics[k]) for k in sorted(counted)}
     sums.update({"episode/count": jnp.sum(done), "episode/length_sum": jnp.sum(ep_len * done)})
     sums.update({f"episode/return_{g}_sum": jnp.sum(ep_ret[:, i] * done) for i, g in enumerate(GROUPS)})
     out = dict(obs=obs, action=info["raw_action"], mode=info["mode"], log_prob=info["log_prob"],
