@@ -13,9 +13,10 @@ Usage::
 learner configs (``env.scene=slope``, ``learner.num_modes=3``). ``--out DIR`` (default
 ``runs/<preset>-<UTC timestamp>``) must not exist; ``--resume DIR`` continues a run from its
 latest checkpoint with its saved config, where only iterations/chunk/checkpointing/logging
-fields (``RESUMABLE``) and ``--devices`` may change. Bad input prints one ``error: ...`` line
-and exits with status 2; a non-finite loss or reward stops the run (status 1) naming the
-iteration, keeping the last good checkpoint. Ctrl-C (SIGINT) stops gracefully: the running
+fields (``RESUMABLE``) and ``--devices`` may change; a run killed before its first checkpoint
+resumes from iteration 0. Bad input, and a run dir that cannot be written (a full disk
+among them), print one ``error: ...`` line and exit with status 2; a non-finite loss or
+reward stops the run (status 1) naming the iteration, keeping the last good checkpoint. Ctrl-C (SIGINT) stops gracefully: the running
 chunk finishes and is checkpointed (status 130); a second Ctrl-C aborts at once, keeping the
 last periodic checkpoint.
 
@@ -35,6 +36,7 @@ from dhal_jax.config import (PRESETS, RESUMABLE, apply_overrides, build_config, 
                              parse_overrides)
 from dhal_jax.config_utils import ConfigError, OneLineParser, check, parse_value
 from dhal_jax.io.checkpoints import CheckpointError
+from dhal_jax.io.files import check_writable
 from dhal_jax.training.loop import GracefulStop, TrainingDiverged, run
 from dhal_jax.runtime import configure_process
 
@@ -67,22 +69,32 @@ def resolve_args(args: argparse.Namespace) -> tuple:
     if args.resume:
         check(args.preset is None and args.out is None, "--resume takes neither --preset nor --out")
         run_dir = Path(args.resume)
-        path = run_dir / "config.json"
-        if not path.exists():
-            raise CheckpointError(f"no config.json in {run_dir}")
-        try:
-            saved = json.loads(path.read_text())
-        except json.JSONDecodeError as e:
-            raise CheckpointError(f"corrupt {path}: {e}") from None
         for key in overrides:
             check(key in RESUMABLE, f"cannot change {key!r} when resuming (allowed: {', '.join(RESUMABLE)})")
-        cfg = apply_overrides(config_from_dict(saved), dict(overrides, devices=str(devices)))
+        cfg = apply_overrides(saved_config(run_dir), dict(overrides, devices=str(devices)))
+        check_writable(run_dir, folder=True)
         return cfg, run_dir, True
     preset = args.preset or "paper"
     cfg = build_config(preset, overrides, devices=devices)
     run_dir = Path(args.out or f"runs/{preset}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}")
     check(not run_dir.exists(), f"{run_dir} already exists; pick another --out or use --resume")
+    check_writable(run_dir, folder=True)
     return cfg, run_dir, False
+
+
+def saved_config(run_dir: Path):
+    """The ``TrainConfig`` of a run's ``config.json``; CheckpointError naming what is wrong."""
+    path = run_dir / "config.json"
+    if not path.is_file():
+        raise CheckpointError(f"no config.json in {run_dir}")
+    try:
+        return config_from_dict(json.loads(path.read_text()))
+    except json.JSONDecodeError as e:
+        raise CheckpointError(f"corrupt {path}: {e}") from None
+    except ConfigError as e:
+        raise CheckpointError(f"{path}: {e}") from None
+    except (KeyError, TypeError, AttributeError, ValueError) as e:    # valid JSON, not a config
+        raise CheckpointError(f"{path} is not a run config ({type(e).__name__}: {e})") from None
 
 
 def _fail(message, code: int) -> int:
@@ -108,8 +120,8 @@ def main(argv=None) -> int:
     try:
         with GracefulStop() as stop:
             ts = run(cfg, run_dir, resume=resume, stop=stop)
-    except (ConfigError, CheckpointError) as e:     # a checkpoint that cannot be resumed
-        return _fail(e, 2)
+    except (ConfigError, CheckpointError, OSError) as e:    # a checkpoint that cannot be resumed,
+        return _fail(e, 2)                                   # a run dir that cannot be written
     except TrainingDiverged as e:
         return _fail(e, 1)
     except KeyboardInterrupt:

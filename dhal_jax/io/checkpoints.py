@@ -10,7 +10,10 @@ A run directory holds ``checkpoints/<iteration>/`` with three orbax items:
   one clear line.
 
 Orbax writes each checkpoint into a temporary folder and renames it when complete, so a run
-killed mid-save leaves the previous checkpoint intact. Usage::
+killed mid-save leaves the previous checkpoint intact (a writing ``Checkpointer`` removes such
+leftover folders when it opens). A checkpoint past ``keep`` is first renamed into
+``.deleted/`` and then removed, so a kill during the removal leaves no half-deleted checkpoint
+among the listed ones. Usage::
 
     ckpt = Checkpointer(run_dir / "checkpoints", keep=3)
     ckpt.save(step, train_state, train_state.learner.params.network, {"config": cfg_dict})
@@ -20,6 +23,7 @@ killed mid-save leaves the previous checkpoint intact. Usage::
 
 import contextlib
 import logging
+import shutil
 import sys
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -102,13 +106,19 @@ def _drop_never_retrieved(record: logging.LogRecord) -> bool:
     return not record.getMessage().split("\n", 1)[0].endswith("exception was never retrieved")
 
 
-class Checkpointer:
-    """Saves and restores train states under ``directory`` (one sub-folder per step)."""
+#: Sub-folder of a checkpoints dir that old checkpoints are renamed into before removal.
+DELETED = ".deleted"
 
-    def __init__(self, directory, keep: int = 3, create: bool = True):
+
+class Checkpointer:
+    """Saves and restores train states under ``directory`` (one sub-folder per step);
+    ``read_only`` for a reader (eval, play): it leaves a running save's folder alone."""
+
+    def __init__(self, directory, keep: int = 3, create: bool = True, read_only: bool = False):
         self.directory = Path(directory).resolve()
-        options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=create,
-                                               enable_async_checkpointing=False)
+        options = ocp.CheckpointManagerOptions(
+            max_to_keep=keep, create=create and not read_only, enable_async_checkpointing=False,
+            cleanup_tmp_directories=not read_only, todelete_subdir=DELETED)
         self._manager = ocp.CheckpointManager(self.directory, item_names=ITEMS, options=options)
 
     def latest_step(self):
@@ -118,12 +128,19 @@ class Checkpointer:
         return list(self._manager.all_steps())
 
     def save(self, step: int, train_state, policy_params, meta: dict) -> None:
+        """Write checkpoint ``step`` (whole or not at all); ``CheckpointError`` when it cannot
+        be written (a full disk, say), the checkpoints before it kept."""
         meta = dict(meta, step=int(step), layout=layout(train_state))
-        self._manager.save(int(step), args=ocp.args.Composite(
-            train_state=ocp.args.StandardSave(_nonempty_leaves(train_state)),
-            policy=ocp.args.StandardSave(policy_params),
-            meta=ocp.args.JsonSave(meta)))
-        self._manager.wait_until_finished()
+        try:
+            self._manager.save(int(step), args=ocp.args.Composite(
+                train_state=ocp.args.StandardSave(_nonempty_leaves(train_state)),
+                policy=ocp.args.StandardSave(policy_params),
+                meta=ocp.args.JsonSave(meta)))
+            self._manager.wait_until_finished()
+        except Exception as e:  # noqa: BLE001 - orbax and tensorstore raise many kinds
+            raise CheckpointError(f"cannot write checkpoint {self.directory / str(step)}: "
+                                  f"{_first_line(e)}") from None
+        shutil.rmtree(self.directory / DELETED, ignore_errors=True)
 
     def _step_or_latest(self, step):
         step = self.latest_step() if step is None else step
@@ -248,7 +265,7 @@ def resolve_checkpoint(path) -> tuple:
 def load_policy(path, step=None) -> Policy:
     """Load a trained policy from a run dir (latest checkpoint) or a checkpoint dir."""
     directory, found_step = resolve_checkpoint(path)
-    ckpt = Checkpointer(directory, create=False)
+    ckpt = Checkpointer(directory, read_only=True)
     try:
         params, meta = ckpt.restore_policy(step if step is not None else found_step)
     finally:

@@ -1,9 +1,12 @@
-"""Atomic file writes: an output file appears whole or not at all."""
+"""Output files: atomic writes (a file appears whole or not at all), and checking that an
+output path can be written before the work that fills it."""
 
 import contextlib
 import os
 import uuid
 from pathlib import Path
+
+from dhal_jax.config_utils import ConfigError
 
 
 @contextlib.contextmanager
@@ -21,3 +24,19 @@ def atomic_path(path):
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def check_writable(path, folder: bool = False) -> None:
+    """ConfigError unless ``path`` (a file, or a ``folder``) can be written: where it exists
+    it must be of that kind, and the folder it goes in (its nearest existing ancestor) one
+    this process may write in. Writes nothing."""
+    path = Path(path)
+    if path.exists() and path.is_dir() != folder:
+        raise ConfigError(f"{path} is a {'file' if folder else 'folder'}, not a {'folder' if folder else 'file'}")
+    where = path if folder and path.exists() else path.parent
+    while not where.exists() and where != where.parent:    # missing folders are made on writing
+        where = where.parent
+    if not where.is_dir():
+        raise ConfigError(f"cannot write under {where}: it is a file, not a folder")
+    if not os.access(where, os.W_OK | os.X_OK):
+        raise ConfigError(f"cannot write in {where}: permission denied")

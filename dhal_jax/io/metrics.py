@@ -1,17 +1,22 @@
 """Training metrics: one JSON line per iteration, TensorBoard scalars, a live progress line.
 
 ``MetricsLogger(run_dir)`` appends to ``run_dir/metrics.jsonl`` and writes TensorBoard
-events under ``run_dir/tb/`` (tensorboardX); with ``wandb_project`` set it also logs every
-record to Weights & Biases (the ``wandb`` extra; the run's id is its directory name, so a
-resumed run continues the same W&B run). On resume from iteration ``s`` it first drops
-records of iterations >= ``s`` (left by the killed run after its last checkpoint) from
-``metrics.jsonl`` and TensorBoard (W&B keeps the first value logged at a step). ``progress_line`` formats the one-line status the trainer prints after every chunk.
+events under ``run_dir/tb/`` (one event file per process, tensorboardX's record writer); with
+``wandb_project`` set it also logs every record to Weights & Biases (the ``wandb`` extra; the
+run's id is its directory name, so a resumed run continues the same W&B run). On resume from
+iteration ``s`` it first drops records of iterations >= ``s`` (left by the killed run after
+its last checkpoint) from ``metrics.jsonl``, and its event file starts with TensorBoard's
+restart marker at step ``s`` (a ``SessionLog.START``: TensorBoard hides the older files'
+events from ``s`` on); W&B keeps the first value logged at a step. ``write`` returns when
+the records are in both files, so a checkpoint saved after it never runs ahead of the log.
+``progress_line`` formats the one-line status the trainer prints after every chunk.
 """
 
 import json
 import math
 import os
 import sys
+import time
 from pathlib import Path
 
 from dhal_jax.config_utils import ConfigError
@@ -33,6 +38,51 @@ def _truncate_jsonl(path: Path, start_iteration: int) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_text("".join(k + "\n" for k in kept))
     os.replace(tmp, path)
+
+
+def last_logged_iteration(path) -> int | None:
+    """The highest iteration of a whole record in a ``metrics.jsonl`` (None: no record)."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    last = None
+    for line in path.read_text().splitlines():
+        try:
+            it = json.loads(line)["iteration"]
+        except (json.JSONDecodeError, KeyError, TypeError):
+            continue
+        last = it if last is None else max(last, it)
+    return last
+
+
+class EventFile:
+    """TensorBoard scalars in a new event file of ``logdir``, written synchronously
+    (tensorboardX's ``SummaryWriter`` queues events for a thread, so an event logged before
+    a kill could be missing although the checkpoint after it was written). It opens with
+    the restart marker at ``start_step``."""
+
+    def __init__(self, logdir, start_step: int):
+        from tensorboardX.event_file_writer import EventsWriter
+        from tensorboardX.proto.event_pb2 import Event, SessionLog
+        from tensorboardX.summary import scalar
+
+        self._event, self._scalar = Event, scalar
+        os.makedirs(logdir, exist_ok=True)
+        self._writer = EventsWriter(os.path.join(logdir, "events"), f".{os.getpid()}")
+        self._writer.write_event(Event(wall_time=time.time(), step=start_step,
+                                       session_log=SessionLog(status=SessionLog.START)))
+        self._writer.flush()
+
+    def add_scalars(self, step: int, scalars: dict) -> None:
+        now = time.time()
+        for key, value in scalars.items():
+            self._writer.write_event(self._event(wall_time=now, step=step, summary=self._scalar(key, value)))
+
+    def flush(self) -> None:
+        self._writer.flush()
+
+    def close(self) -> None:
+        self._writer.close()
 
 
 def _wandb_run(project: str, run_dir: Path, config: dict):
@@ -81,10 +131,7 @@ class MetricsLogger:
         self._wandb = _wandb_run(wandb_project, run_dir, config or {}) if wandb_project else None
         _truncate_jsonl(self.path, start_iteration)
         self._file = self.path.open("a")
-        self._tb = None
-        if tensorboard:
-            from tensorboardX import SummaryWriter
-            self._tb = SummaryWriter(str(run_dir / "tb"), purge_step=start_iteration or None)
+        self._tb = EventFile(run_dir / "tb", start_iteration) if tensorboard else None
         self.stream = sys.stdout if stream is None else stream
         self._live = hasattr(self.stream, "isatty") and self.stream.isatty()
 
@@ -93,8 +140,7 @@ class MetricsLogger:
             self._file.write(json.dumps(rec) + "\n")
             scalars = {k: v for k, v in rec.items() if k != "iteration" and isinstance(v, (int, float))}
             if self._tb is not None:
-                for key, value in scalars.items():
-                    self._tb.add_scalar(key, value, rec["iteration"])
+                self._tb.add_scalars(rec["iteration"], scalars)
             if self._wandb is not None:
                 self._wandb.log(scalars, step=rec["iteration"])
         self._file.flush()

@@ -1,7 +1,7 @@
 """The host loop of a run: chunks, metrics records, progress, checkpoints, resume checks.
 
 ``run(cfg, run_dir)`` trains in a new run directory, or resumes one from its latest
-checkpoint. Record keys of ``metrics.jsonl`` (``chunk_records``): ``iteration`` (0-based),
+checkpoint (a run killed before its first checkpoint starts again from iteration 0). Record keys of ``metrics.jsonl`` (``chunk_records``): ``iteration`` (0-based),
 ``env_steps`` (total after it), ``env_steps_per_s`` and ``seconds`` (host-side, per chunk),
 ``reward/<group>`` and ``reward/total`` (mean per env step), every env metric
 (``glide/<term>``, ``push/<term>``, ``sim2real/<term>``, ``phase``, indicators; mean per
@@ -20,7 +20,10 @@ checkpoint; ``GracefulStop`` turns the first SIGINT into a stop after the runnin
 """
 
 import dataclasses
+import json
 import math
+import os
+import shutil
 import signal
 import sys
 import threading
@@ -31,9 +34,10 @@ import jax
 import jax.numpy as jnp
 
 from dhal_jax.config import TrainConfig, config_from_dict, config_json, core_dict
-from dhal_jax.config_utils import to_dict
+from dhal_jax.config_utils import ConfigError, to_dict
 from dhal_jax.io.checkpoints import CheckpointError, Checkpointer
-from dhal_jax.io.metrics import GROUPS, MetricsLogger, RateMeter, progress_line
+from dhal_jax.io.files import atomic_path
+from dhal_jax.io.metrics import GROUPS, MetricsLogger, RateMeter, last_logged_iteration, progress_line
 from dhal_jax.training.step import Trainer, TrainState, get_trainer, is_count_metric
 
 
@@ -91,24 +95,75 @@ def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=None, stop=None)
     trainer = get_trainer(cfg)
     if not resume:
         ts = trainer.init_state(cfg.seed)     # a bad init_from fails before the run dir exists
-        run_dir.mkdir(parents=True, exist_ok=False)
-    ckpt = Checkpointer(run_dir / "checkpoints", keep=cfg.keep_checkpoints, create=not resume)
+        create_run_dir(run_dir, cfg)
+    ckpt = Checkpointer(run_dir / "checkpoints", keep=cfg.keep_checkpoints)
     try:
         if resume:
-            fresh = None if ckpt.read_meta().get("env_state_saved", True) else ".env_state"
-            ts, meta = ckpt.restore(trainer.abstract_state(), fresh_prefix=fresh)
-            check_matches(cfg, meta["config"])
-            if fresh:
-                ts = trainer.with_fresh_envs(ts)
-        (run_dir / "config.json").write_text(config_json(cfg))
+            ts = resume_state(trainer, ckpt, cfg, run_dir)
+            with atomic_path(run_dir / "config.json") as tmp:   # a kill keeps the old one
+                tmp.write_text(config_json(cfg))
         logger = MetricsLogger(run_dir, start_iteration=int(ts.iteration),
                                tensorboard=cfg.tensorboard, stream=stream)
+        if resume and int(ts.iteration) == 0:
+            logger.message(f"no checkpoint in {ckpt.directory} yet: starting from iteration 0")
         try:
             return _train_loop(trainer, ckpt, logger, ts, cfg, resumed=resume, stop=stop)
         finally:
             logger.close()
     finally:
         ckpt.close()
+
+
+def create_run_dir(run_dir: Path, cfg: TrainConfig) -> None:
+    """``run_dir`` with its ``config.json``, made whole or not at all (built beside it and
+    renamed), so that a run killed at any moment can be resumed."""
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = run_dir.with_name(f".{run_dir.name}.{os.getpid()}.tmp")
+    tmp.mkdir()
+    try:
+        (tmp / "config.json").write_text(config_json(cfg))
+        if run_dir.exists():
+            raise ConfigError(f"{run_dir} already exists; pick another --out or use --resume")
+        os.rename(tmp, run_dir)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def first_checkpoint(cfg: TrainConfig) -> int:
+    """The iteration of a run's first periodic checkpoint (``_train_loop``'s rule)."""
+    it = 0
+    while it < cfg.iterations:
+        prev, it = it, it + min(cfg.chunk, cfg.iterations - it)
+        if it // cfg.checkpoint_every > prev // cfg.checkpoint_every:
+            return it
+    return cfg.iterations
+
+
+def resume_state(trainer: Trainer, ckpt: Checkpointer, cfg: TrainConfig, run_dir: Path) -> TrainState:
+    """The state a resumed run continues from: its latest checkpoint, checked against
+    ``cfg``; or, for a run killed before its first checkpoint was written, the fresh state
+    of iteration 0. A run whose log went past its first checkpoint but has none left is
+    refused (``CheckpointError``): restarting it would throw its progress away."""
+    if ckpt.latest_step() is None:
+        logged = last_logged_iteration(run_dir / "metrics.jsonl")
+        saved = _saved_config(run_dir, cfg)
+        if logged is not None and logged >= first_checkpoint(saved):
+            raise CheckpointError(f"no checkpoint in {ckpt.directory}, but metrics.jsonl logs iteration "
+                                  f"{logged}, past the first checkpoint (iteration {first_checkpoint(saved)}); "
+                                  f"start a new run")
+        return trainer.init_state(cfg.seed)
+    fresh = None if ckpt.read_meta().get("env_state_saved", True) else ".env_state"
+    ts, meta = ckpt.restore(trainer.abstract_state(), fresh_prefix=fresh)
+    check_matches(cfg, meta["config"])
+    return trainer.with_fresh_envs(ts) if fresh else ts
+
+
+def _saved_config(run_dir: Path, cfg: TrainConfig) -> TrainConfig:
+    """The config that wrote the run's log (its ``config.json``; ``cfg`` if unreadable)."""
+    try:
+        return config_from_dict(json.loads((run_dir / "config.json").read_text()))
+    except (OSError, ValueError, KeyError, TypeError):
+        return cfg
 
 
 class GracefulStop:
