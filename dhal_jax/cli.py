@@ -90,24 +90,27 @@ def print_error(err: Exception) -> int:
 
 
 def write_json(results: dict, out) -> None:
-    """Print ``results`` as JSON and write them to ``out`` (if given)."""
+    """Print ``results`` as JSON and write them to ``out`` (if given; whole or not at all)."""
+    from dhal_jax.io.files import write_text_atomic
+
     text = json.dumps(results, indent=2)
     print(text)
     if out:
-        path = Path(out)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text + "\n")
+        write_text_atomic(out, text + "\n")
 
 
 def json_main(argv, arg_parser, compute) -> int:
     """Parse ``argv`` with ``arg_parser``, run ``compute(args)`` and print the JSON it returns
-    (and write it to ``args.out``); bad input prints one line and returns 2. The frame of
-    every JSON tool (eval, sim2sim, the experiments)."""
+    (and write it to ``args.out``, checked before the work); bad input prints one line and
+    returns 2. The frame of every JSON tool (eval, sim2sim, the experiments)."""
+    from dhal_jax.io.files import check_writable
+
     try:
         args = arg_parser.parse_args(argv)
-        results = compute(args)
+        if getattr(args, "out", None):
+            check_writable(args.out)
+        write_json(compute(args), getattr(args, "out", None))
     except cli_errors() as err:
         return print_error(err)
-    write_json(results, args.out)
     return 0
 

@@ -165,11 +165,29 @@ def _from_dict(default, data: dict, where: str):
             continue
         current, value = getattr(default, f.name), data[f.name]
         if dataclasses.is_dataclass(current):
+            check(isinstance(value, dict), f"{where}.{f.name} must be a group of keys, got {value!r}")
             value = _from_dict(current, value, f"{where}.{f.name}")
-        elif isinstance(current, tuple):
-            value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
+        else:
+            value = _saved_value(current, value, f"{where}.{f.name}")
         values[f.name] = value
     return dataclasses.replace(default, **values)
+
+
+def _saved_value(current, value, name: str):
+    """``value`` from a saved config as the type of the default ``current`` (tuples from
+    lists); ConfigError naming a value of another kind."""
+    kinds = ((bool, "a boolean", lambda v: isinstance(v, bool)),
+             (int, "an integer", lambda v: isinstance(v, int) and not isinstance(v, bool)),
+             (float, "a number", lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)),
+             (str, "a string", lambda v: isinstance(v, str)),
+             (tuple, "a list", lambda v: isinstance(v, (list, tuple))))
+    for kind, words, fits in kinds:
+        if isinstance(current, kind):
+            check(fits(value), f"{name} must be {words}, got {value!r}")
+            break
+    if isinstance(current, tuple):
+        return tuple(tuple(v) if isinstance(v, list) else v for v in value)
+    return float(value) if isinstance(current, float) else value
 
 
 def config_from_dict(data: dict) -> TrainConfig:

@@ -190,12 +190,14 @@ class OnnxPolicy:
 def main(argv=None) -> int:
     configure_process()     # XLA flags, before JAX starts a backend
     from dhal_jax.cli import cli_errors, load_skateboard_policy, print_error
+    from dhal_jax.io.files import check_writable
 
     parser = OneLineParser(prog="python -m dhal_jax.export", description=__doc__.split("\n")[0])
     parser.add_argument("--checkpoint", default=None, help="run dir or checkpoint dir (default: the shipped policy)")
     parser.add_argument("--out", default="policy.onnx", help="output .onnx (default policy.onnx)")
     try:
         args = parser.parse_args(argv)
+        check_writable(args.out)
         require_export_extra()
         policy = load_skateboard_policy(args.checkpoint)
         result = export_onnx(args.out, policy.params, policy.learner_config, policy.env_config)

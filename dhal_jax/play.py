@@ -27,6 +27,7 @@ from dhal_jax.cli import (DEFAULT_COMMAND, base_parser, cli_errors, load_skatebo
                           print_error)
 from dhal_jax.eval import SCENARIOS, scenario_config, summarize
 from dhal_jax.io import plots
+from dhal_jax.io.files import check_writable
 from dhal_jax.io.mcap_log import write_rollout_mcap
 from dhal_jax.io.video import RenderError, select_gl_backend, write_rollout_video
 from dhal_jax.rollout import cached_env, episode, run_rollout
@@ -79,6 +80,7 @@ def main(argv=None) -> int:
     try:
         args = p.parse_args(argv)
         command = parse_command(args.command)
+        check_writable(args.out, folder=True)      # before the rollout it would write
         policy = load_skateboard_policy(args.checkpoint, args.nominal)
         summary = play(policy.params, policy.learner_config, policy.env_config, args.out,
                        args.seconds, args.scenario, args.cycle_period, command, args.seed,

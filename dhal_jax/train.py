@@ -16,9 +16,10 @@ latest checkpoint with its saved config, where only iterations/chunk/checkpointi
 fields (``RESUMABLE``) and ``--devices`` may change; a run killed before its first checkpoint
 resumes from iteration 0. Bad input, and a run dir that cannot be written (a full disk
 among them), print one ``error: ...`` line and exit with status 2; a non-finite loss or
-reward stops the run (status 1) naming the iteration, keeping the last good checkpoint. Ctrl-C (SIGINT) stops gracefully: the running
-chunk finishes and is checkpointed (status 130); a second Ctrl-C aborts at once, keeping the
-last periodic checkpoint.
+reward stops the run (status 1) naming the iteration, keeping the last good checkpoint.
+Ctrl-C (SIGINT) stops gracefully: the running chunk finishes and is checkpointed (status
+130); a second Ctrl-C aborts at once, keeping the last periodic checkpoint. SIGKILL at any
+moment leaves a run dir that ``--resume`` continues exactly (``checkpoint_env_state``).
 
 A run directory holds ``config.json`` (resolved config), ``checkpoints/<iteration>/``
 (orbax, see ``io/checkpoints.py``), ``metrics.jsonl`` (one record per iteration; its keys

@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 
 from dhal_jax.config_utils import ConfigError, OneLineParser, check
+from dhal_jax.io.files import check_writable, write_text_atomic
 
 SCENARIOS = ("ceramic", "carpet", "disturbance", "slope", "step", "uneven")
 #: Paper Table III, DHAL on the real robot (success %).
@@ -60,11 +61,23 @@ def parse_args(argv):
     check(args.train_seconds is None or args.train_seconds > 0,
           f"--train-seconds must be > 0, got {args.train_seconds}")
     args.out = Path(args.out or f"runs/{args.preset}_s{args.seed}")
+    check_writable(args.out, folder=True)
     return args
 
 
 def read_json(path: Path):
     return json.loads(path.read_text()) if path.is_file() else None
+
+
+def whole_records(path: Path) -> list:
+    """The JSON lines of ``path``, without a line that a kill cut short."""
+    records = []
+    for line in path.read_text().splitlines():
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return records
 
 
 def trained_iterations(run: Path) -> int:
@@ -126,7 +139,7 @@ def card() -> str:
 
 def summary(args, evals: dict) -> dict:
     cfg = read_json(args.out / "config.json")
-    pieces = [json.loads(line) for line in (args.out / "recipe_pieces.jsonl").read_text().splitlines()]
+    pieces = whole_records(args.out / "recipe_pieces.jsonl")
     iterations = trained_iterations(args.out)
     table = {}
     for s, r in evals.items():
@@ -174,7 +187,7 @@ def main(argv=None) -> int:
     subprocess.run([sys.executable, "-m", "dhal_jax.io.plots", str(args.out)], check=True,
                    stdout=subprocess.DEVNULL)
     results = summary(args, evals)
-    (args.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    write_text_atomic(args.out / "results.json", json.dumps(results, indent=2) + "\n")
     for s, t in results["scenarios"].items():
         print(f"{s:12s} {t['success']:5.1f} %  (target {t['target']} %, paper {t['paper_real_robot']} %)"
               f"{'' if t['met'] else '  below target'}")

@@ -90,13 +90,41 @@ def _main_error(capsys, argv) -> str:
 
 
 def test_missing_checkpoint_is_a_clear_error(runs, capsys):
+    """Checkpoints gone from a run whose log went past its first checkpoint (every 2
+    iterations here): a resume would throw the progress away, so it is refused."""
     run_dir = _copy(runs, "missing")
     shutil.rmtree(run_dir / "checkpoints")
     (run_dir / "checkpoints").mkdir()
-    assert "no checkpoint" in _main_error(capsys, ["--resume", str(run_dir)])
+    saved = json.loads((run_dir / "config.json").read_text())
+    (run_dir / "config.json").write_text(json.dumps(dict(saved, checkpoint_every=2)))
+    before = (run_dir / "metrics.jsonl").read_text()
+    msg = _main_error(capsys, ["--resume", str(run_dir)])
+    assert "no checkpoint in" in msg and "logs iteration 3, past the first checkpoint (iteration 2)" in msg
+    assert (run_dir / "metrics.jsonl").read_text() == before
     assert "no config.json" in _main_error(capsys, ["--resume", str(runs[0] / "nowhere")])
     with pytest.raises(CheckpointError, match="no checkpoint"):
         load_policy(run_dir)
+
+
+def test_a_run_killed_before_its_first_checkpoint_resumes_from_zero(runs, capsys):
+    """No checkpoint yet, the log short of the first one: --resume starts again from
+    iteration 0 with the saved config, and ends where an uninterrupted run does."""
+    base, straight, _ = runs
+    run_dir = _copy(runs, "no_checkpoint_yet")
+    shutil.rmtree(run_dir / "checkpoints")
+    lines = (run_dir / "metrics.jsonl").read_text().splitlines(keepends=True)
+    (run_dir / "metrics.jsonl").write_text("".join(lines[:3]) + lines[3][:10])    # and a torn line
+    assert train.main(["--resume", str(run_dir)]) == 0
+    assert "starting from iteration 0" in capsys.readouterr().out
+    resumed = Checkpointer(run_dir / "checkpoints", read_only=True)
+    try:
+        state, _ = resumed.restore(get_trainer(toy_config(iterations=4, chunk=2)).abstract_state())
+    finally:
+        resumed.close()
+    assert_trees_equal(state, straight)
+    timing = ("seconds", "env_steps_per_s")
+    strip = lambda rs: [{k: v for k, v in r.items() if k not in timing} for r in rs]
+    assert strip(records(run_dir)) == strip(records(base / "straight"))
 
 
 def test_corrupt_checkpoint_is_a_clear_error(runs, capsys, caplog):

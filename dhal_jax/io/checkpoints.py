@@ -23,6 +23,8 @@ among the listed ones. Usage::
 
 import contextlib
 import logging
+import os
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -72,29 +74,39 @@ def check_layout(saved: list, wanted: list) -> None:
 
 @contextlib.contextmanager
 def _quiet_orbax():
-    """Silence orbax's coroutine tracebacks while a failing read is turned into one line.
+    """Silence orbax's background reports while a failing read or write becomes one line.
 
-    A read that fails on corrupt array files leaves tensorstore reads behind. They finish
-    after orbax closed its event loop, raising "Event loop is closed" as unraisable errors,
-    and asyncio reports their tasks' exceptions as "never retrieved" when it collects
-    them, some at interpreter exit. After a failed read, those two stay silenced."""
+    A read that fails on corrupt array files, or a write that fails on a full disk, leaves
+    tensorstore work behind. It finishes after orbax closed its event loop, raising "Event
+    loop is closed" as unraisable errors; asyncio reports their tasks' exceptions as "never
+    retrieved" when it collects them, and orbax's worker threads log their failures (absl
+    ERROR records with tracebacks), some at interpreter exit. After a failure, these stay
+    silenced."""
     hook = sys.unraisablehook
     sys.unraisablehook = lambda *_: None
+    logging.getLogger("absl").addFilter(_drop_worker_failure)
     try:
         try:
             yield
         finally:
             sys.unraisablehook = hook
+            logging.getLogger("absl").removeFilter(_drop_worker_failure)
     except CheckpointError:
-        _silence_leftover_reads()
+        _silence_leftovers()
         raise
 
 
-def _silence_leftover_reads() -> None:
-    """From now on, drop the two kinds of report a failed read's leftover reads make."""
+def _silence_leftovers() -> None:
+    """From now on, drop the reports a failed read's or write's leftover work makes."""
     hook = sys.unraisablehook
     sys.unraisablehook = lambda u: None if _is_closed_loop_error(u.exc_value) else hook(u)
     logging.getLogger("asyncio").addFilter(_drop_never_retrieved)   # a no-op once added
+    logging.getLogger("absl").addFilter(_drop_worker_failure)
+
+
+def _drop_worker_failure(record: logging.LogRecord) -> bool:
+    """Logging filter: False for orbax's "<worker thread> raised an exception" reports."""
+    return "_SignalingThread.run() raised an exception" not in record.getMessage()
 
 
 def _is_closed_loop_error(error) -> bool:
@@ -131,15 +143,16 @@ class Checkpointer:
         """Write checkpoint ``step`` (whole or not at all); ``CheckpointError`` when it cannot
         be written (a full disk, say), the checkpoints before it kept."""
         meta = dict(meta, step=int(step), layout=layout(train_state))
-        try:
-            self._manager.save(int(step), args=ocp.args.Composite(
-                train_state=ocp.args.StandardSave(_nonempty_leaves(train_state)),
-                policy=ocp.args.StandardSave(policy_params),
-                meta=ocp.args.JsonSave(meta)))
-            self._manager.wait_until_finished()
-        except Exception as e:  # noqa: BLE001 - orbax and tensorstore raise many kinds
-            raise CheckpointError(f"cannot write checkpoint {self.directory / str(step)}: "
-                                  f"{_first_line(e)}") from None
+        with _quiet_orbax():
+            try:
+                self._manager.save(int(step), args=ocp.args.Composite(
+                    train_state=ocp.args.StandardSave(_nonempty_leaves(train_state)),
+                    policy=ocp.args.StandardSave(policy_params),
+                    meta=ocp.args.JsonSave(meta)))
+                self._manager.wait_until_finished()
+            except Exception as e:  # noqa: BLE001 - orbax and tensorstore raise many kinds
+                raise CheckpointError(f"cannot write checkpoint {self.directory / str(step)}: "
+                                      f"{_os_error(e) or _first_line(e)}") from None
         shutil.rmtree(self.directory / DELETED, ignore_errors=True)
 
     def _step_or_latest(self, step):
@@ -227,6 +240,13 @@ def _size(x) -> int:
 def _empty_like(x):
     sharding = getattr(x, "sharding", None)
     return jax.device_put(jnp.zeros(x.shape, x.dtype), sharding) if sharding else jnp.zeros(x.shape, x.dtype)
+
+
+def _os_error(e: Exception) -> str:
+    """The system's words for the OS error inside a tensorstore error ("File too large",
+    "No space left on device"), or ""."""
+    found = re.search(r"os_error_code='?(\d+)", str(e))
+    return os.strerror(int(found.group(1))) if found else ""
 
 
 def _first_line(e: Exception, limit: int = 400) -> str:

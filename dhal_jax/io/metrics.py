@@ -12,6 +12,7 @@ the records are in both files, so a checkpoint saved after it never runs ahead o
 ``progress_line`` formats the one-line status the trainer prints after every chunk.
 """
 
+import contextlib
 import json
 import math
 import os
@@ -21,6 +22,7 @@ from pathlib import Path
 
 from dhal_jax.config_utils import ConfigError
 from dhal_jax.envs.rewards import GROUPS
+from dhal_jax.io.files import write_text_atomic
 
 
 def _truncate_jsonl(path: Path, start_iteration: int) -> None:
@@ -35,9 +37,7 @@ def _truncate_jsonl(path: Path, start_iteration: int) -> None:
                 kept.append(line)
         except (json.JSONDecodeError, KeyError, TypeError):
             continue  # a line cut short by a kill
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text("".join(k + "\n" for k in kept))
-    os.replace(tmp, path)
+    write_text_atomic(path, "".join(k + "\n" for k in kept))
 
 
 def last_logged_iteration(path) -> int | None:
@@ -66,20 +66,31 @@ class EventFile:
         from tensorboardX.proto.event_pb2 import Event, SessionLog
         from tensorboardX.summary import scalar
 
-        self._event, self._scalar = Event, scalar
-        os.makedirs(logdir, exist_ok=True)
-        self._writer = EventsWriter(os.path.join(logdir, "events"), f".{os.getpid()}")
-        self._writer.write_event(Event(wall_time=time.time(), step=start_step,
-                                       session_log=SessionLog(status=SessionLog.START)))
-        self._writer.flush()
+        self._event, self._scalar, self.logdir = Event, scalar, logdir
+        with self._naming_errors():
+            os.makedirs(logdir, exist_ok=True)
+            self._writer = EventsWriter(os.path.join(logdir, "events"), f".{os.getpid()}")
+            self._writer.write_event(Event(wall_time=time.time(), step=start_step,
+                                           session_log=SessionLog(status=SessionLog.START)))
+            self._writer.flush()
+
+    @contextlib.contextmanager
+    def _naming_errors(self):
+        try:
+            yield
+        except OSError as err:
+            raise OSError(err.errno, f"cannot write TensorBoard events in {self.logdir}: "
+                                     f"{err.strerror or err}") from None
 
     def add_scalars(self, step: int, scalars: dict) -> None:
         now = time.time()
-        for key, value in scalars.items():
-            self._writer.write_event(self._event(wall_time=now, step=step, summary=self._scalar(key, value)))
+        with self._naming_errors():
+            for key, value in scalars.items():
+                self._writer.write_event(self._event(wall_time=now, step=step, summary=self._scalar(key, value)))
 
     def flush(self) -> None:
-        self._writer.flush()
+        with self._naming_errors():
+            self._writer.flush()
 
     def close(self) -> None:
         self._writer.close()
@@ -130,22 +141,33 @@ class MetricsLogger:
         self.path = run_dir / "metrics.jsonl"
         self._wandb = _wandb_run(wandb_project, run_dir, config or {}) if wandb_project else None
         _truncate_jsonl(self.path, start_iteration)
-        self._file = self.path.open("a")
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
         self._tb = EventFile(run_dir / "tb", start_iteration) if tensorboard else None
         self.stream = sys.stdout if stream is None else stream
         self._live = hasattr(self.stream, "isatty") and self.stream.isatty()
 
     def write(self, records: list) -> None:
+        self._append("".join(json.dumps(rec) + "\n" for rec in records).encode())
         for rec in records:
-            self._file.write(json.dumps(rec) + "\n")
             scalars = {k: v for k, v in rec.items() if k != "iteration" and isinstance(v, (int, float))}
             if self._tb is not None:
                 self._tb.add_scalars(rec["iteration"], scalars)
             if self._wandb is not None:
                 self._wandb.log(scalars, step=rec["iteration"])
-        self._file.flush()
         if self._tb is not None:
             self._tb.flush()
+
+    def _append(self, data: bytes) -> None:
+        """Append whole lines to metrics.jsonl: a write that fails (a full disk) is undone, so
+        no torn record stays behind."""
+        end = os.lseek(self._fd, 0, os.SEEK_END)
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(self._fd, view):]
+        except OSError as err:
+            os.ftruncate(self._fd, end)
+            raise OSError(err.errno, f"cannot write {self.path}: {err.strerror or err}") from None
 
     def progress(self, line: str) -> None:
         """Print ``line``; redrawn in place on a terminal, one line per chunk otherwise."""
@@ -164,7 +186,7 @@ class MetricsLogger:
     def close(self) -> None:
         if self._live:
             self.stream.write("\n")
-        self._file.close()
+        os.close(self._fd)
         if self._tb is not None:
             self._tb.close()
         if self._wandb is not None:

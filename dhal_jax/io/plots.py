@@ -18,7 +18,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dhal_jax.envs import robot  # noqa: E402
-from dhal_jax.io.files import atomic_path  # noqa: E402
+from dhal_jax.io.files import atomic_path, check_writable  # noqa: E402
 from dhal_jax.envs.rewards import GROUPS as REWARD_GROUPS  # noqa: E402
 from dhal_jax.io.record import DYNAMICS_NAMES  # noqa: E402
 from dhal_jax.io.style import mode_color  # noqa: E402
@@ -163,14 +163,21 @@ def plot_latent_tsne(path, latent, mode, push_indicator, num_modes: int, max_poi
 
 
 def read_metrics(path) -> list:
-    """The records of a ``metrics.jsonl`` file (one JSON object a line; blank lines skipped)."""
+    """The records of a ``metrics.jsonl`` file (one JSON object a line; blank lines skipped);
+    ValueError naming the first line that is not one."""
+    try:
+        text = Path(path).read_text()
+    except UnicodeDecodeError:
+        raise ValueError(f"{path} is not text (not a metrics.jsonl)") from None
     records = []
-    for n, line in enumerate(Path(path).read_text().splitlines(), 1):
+    for n, line in enumerate(text.splitlines(), 1):
         if line.strip():
             try:
                 records.append(json.loads(line))
             except json.JSONDecodeError:
                 raise ValueError(f"{path}: line {n} is not JSON") from None
+            if not isinstance(records[-1], dict):
+                raise ValueError(f"{path}: line {n} is not a JSON object")
     return records
 
 
@@ -227,7 +234,9 @@ def main(argv=None) -> int:
         metrics = run / "metrics.jsonl"
         if not metrics.is_file():
             raise OSError(f"no metrics.jsonl in {run}")
-        path = plot_training_curves(Path(args.out or run / "training_curves.png"), metrics)
+        path = Path(args.out or run / "training_curves.png")
+        check_writable(path)
+        path = plot_training_curves(path, metrics)
     except (OSError, ValueError) as err:
         print(f"error: {str(err).splitlines()[0]}", file=sys.stderr)
         return 2

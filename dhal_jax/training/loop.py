@@ -1,7 +1,8 @@
 """The host loop of a run: chunks, metrics records, progress, checkpoints, resume checks.
 
 ``run(cfg, run_dir)`` trains in a new run directory, or resumes one from its latest
-checkpoint (a run killed before its first checkpoint starts again from iteration 0). Record keys of ``metrics.jsonl`` (``chunk_records``): ``iteration`` (0-based),
+checkpoint (a run killed before its first checkpoint starts again from iteration 0).
+Record keys of ``metrics.jsonl`` (``chunk_records``): ``iteration`` (0-based),
 ``env_steps`` (total after it), ``env_steps_per_s`` and ``seconds`` (host-side, per chunk),
 ``reward/<group>`` and ``reward/total`` (mean per env step), every env metric
 (``glide/<term>``, ``push/<term>``, ``sim2real/<term>``, ``phase``, indicators; mean per
@@ -36,7 +37,7 @@ import jax.numpy as jnp
 from dhal_jax.config import TrainConfig, config_from_dict, config_json, core_dict
 from dhal_jax.config_utils import ConfigError, to_dict
 from dhal_jax.io.checkpoints import CheckpointError, Checkpointer
-from dhal_jax.io.files import atomic_path
+from dhal_jax.io.files import write_text_atomic
 from dhal_jax.io.metrics import GROUPS, MetricsLogger, RateMeter, last_logged_iteration, progress_line
 from dhal_jax.training.step import Trainer, TrainState, get_trainer, is_count_metric
 
@@ -100,8 +101,7 @@ def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=None, stop=None)
     try:
         if resume:
             ts = resume_state(trainer, ckpt, cfg, run_dir)
-            with atomic_path(run_dir / "config.json") as tmp:   # a kill keeps the old one
-                tmp.write_text(config_json(cfg))
+            write_text_atomic(run_dir / "config.json", config_json(cfg))    # a kill keeps the old one
         logger = MetricsLogger(run_dir, start_iteration=int(ts.iteration),
                                tensorboard=cfg.tensorboard, stream=stream)
         if resume and int(ts.iteration) == 0:
