@@ -10,7 +10,6 @@ Bad input prints one ``error: ...`` line and exits with status 2 (``cli_errors``
 import argparse
 import json
 import sys
-from pathlib import Path
 
 from dhal_jax import resources
 from dhal_jax.config_utils import ConfigError, OneLineParser, check, replace_checked

@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 from dhal_jax.config_utils import ConfigError, OneLineParser, check
-from dhal_jax.io.files import check_writable, write_text_atomic
+from dhal_jax.io.files import check_writable, json_lines, write_text_atomic
 
 SCENARIOS = ("ceramic", "carpet", "disturbance", "slope", "step", "uneven")
 #: Paper Table III, DHAL on the real robot (success %).
@@ -67,17 +67,6 @@ def parse_args(argv):
 
 def read_json(path: Path):
     return json.loads(path.read_text()) if path.is_file() else None
-
-
-def whole_records(path: Path) -> list:
-    """The JSON lines of ``path``, without a line that a kill cut short."""
-    records = []
-    for line in path.read_text().splitlines():
-        try:
-            records.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue
-    return records
 
 
 def trained_iterations(run: Path) -> int:
@@ -139,7 +128,7 @@ def card() -> str:
 
 def summary(args, evals: dict) -> dict:
     cfg = read_json(args.out / "config.json")
-    pieces = whole_records(args.out / "recipe_pieces.jsonl")
+    pieces = [piece for _, piece in json_lines(args.out / "recipe_pieces.jsonl")]    # a kill may cut the last
     iterations = trained_iterations(args.out)
     table = {}
     for s, r in evals.items():

@@ -23,7 +23,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 import pytest
@@ -329,16 +328,23 @@ def runs(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def read_only_dir():
-    """A folder with read and search permission only (under a folder any user may enter)."""
-    base = Path(tempfile.mkdtemp(prefix="dhal_read_only_"))
-    base.chmod(0o755)
-    ro = base / "ro"
+def read_only_dir(tmp_path_factory):
+    """A folder with read and search permission only; skips where a child process could
+    write in it all the same (root that cannot drop its capabilities)."""
+    ro = tmp_path_factory.mktemp("read_only") / "ro"
     ro.mkdir()
     ro.chmod(0o555)
+    probe = f"open({str(ro / 'probe')!r}, 'w')"
+    try:
+        held = subprocess.run([sys.executable, "-c", probe], capture_output=True,
+                              preexec_fn=without_permission_bypass).returncode != 0
+    except subprocess.SubprocessError:
+        held = False
+    if not held:
+        ro.chmod(0o755)
+        pytest.skip("this process tree is not held to file permissions")
     yield ro
     ro.chmod(0o755)
-    shutil.rmtree(base)
 
 
 def snapshot(*roots) -> dict:

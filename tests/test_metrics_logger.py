@@ -1,6 +1,8 @@
 """io.metrics.MetricsLogger: records, resume truncation, the optional W&B sink."""
 
+import errno
 import json
+import os
 import sys
 import types
 
@@ -68,3 +70,27 @@ def test_wandb_missing_is_one_clear_error(tmp_path, monkeypatch):
     with pytest.raises(ConfigError, match=r"needs the wandb package"):
         MetricsLogger(tmp_path, tensorboard=False, wandb_project="dhal")
     assert not (tmp_path / "metrics.jsonl").exists()
+
+
+def test_a_failed_write_leaves_no_torn_record(tmp_path, monkeypatch):
+    """The disk fills in the middle of a record: the part written is taken back and the error
+    names metrics.jsonl."""
+    run = tmp_path / "run"
+    run.mkdir()
+    log = MetricsLogger(run, tensorboard=False, stream=open(os.devnull, "w"))
+    log.write(records(0, 2))
+    before = (run / "metrics.jsonl").read_bytes()
+    real_write, calls = os.write, []
+
+    def filling_write(fd, data):
+        calls.append(len(data))
+        if len(calls) > 1:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real_write(fd, bytes(data[:10]))
+
+    monkeypatch.setattr(os, "write", filling_write)
+    with pytest.raises(OSError, match=r"cannot write .*metrics.jsonl: No space left on device"):
+        log.write(records(2, 4))
+    monkeypatch.undo()
+    log.close()
+    assert (run / "metrics.jsonl").read_bytes() == before and len(calls) == 2

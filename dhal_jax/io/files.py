@@ -1,7 +1,9 @@
-"""Output files: atomic writes (a file appears whole or not at all), and checking that an
-output path can be written before the work that fills it."""
+"""Output files: atomic writes (a file appears whole or not at all), checking that an output
+path can be written before the work that fills it, and reading back an appended JSON-lines
+log that a kill may have cut."""
 
 import contextlib
+import json
 import os
 import uuid
 from pathlib import Path
@@ -49,3 +51,15 @@ def check_writable(path, folder: bool = False) -> None:
         raise ConfigError(f"cannot write under {where}: it is a file, not a folder")
     if not os.access(where, os.W_OK | os.X_OK):
         raise ConfigError(f"cannot write in {where}: permission denied")
+
+
+def json_lines(path) -> list:
+    """``(line, value)`` of each line of ``path`` that is whole JSON: a line a kill cut short
+    (the last one of an appended log) is skipped."""
+    out = []
+    for line in Path(path).read_text().splitlines():
+        try:
+            out.append((line, json.loads(line)))
+        except json.JSONDecodeError:
+            continue
+    return out

@@ -22,37 +22,27 @@ from pathlib import Path
 
 from dhal_jax.config_utils import ConfigError
 from dhal_jax.envs.rewards import GROUPS
-from dhal_jax.io.files import write_text_atomic
+from dhal_jax.io.files import json_lines, write_text_atomic
+
+
+def _whole_records(path: Path) -> list:
+    """``(line, iteration)`` of each whole record of a ``metrics.jsonl``."""
+    return [(line, rec["iteration"]) for line, rec in json_lines(path)
+            if isinstance(rec, dict) and isinstance(rec.get("iteration"), int)]
 
 
 def _truncate_jsonl(path: Path, start_iteration: int) -> None:
     """Keep the whole records of iterations < ``start_iteration``; replaced atomically, so a
     kill during the rewrite leaves the old file."""
-    if not path.exists():
-        return
-    kept = []
-    for line in path.read_text().splitlines():
-        try:
-            if json.loads(line)["iteration"] < start_iteration:
-                kept.append(line)
-        except (json.JSONDecodeError, KeyError, TypeError):
-            continue  # a line cut short by a kill
-    write_text_atomic(path, "".join(k + "\n" for k in kept))
+    if path.exists():
+        kept = [line for line, it in _whole_records(path) if it < start_iteration]
+        write_text_atomic(path, "".join(k + "\n" for k in kept))
 
 
 def last_logged_iteration(path) -> int | None:
     """The highest iteration of a whole record in a ``metrics.jsonl`` (None: no record)."""
     path = Path(path)
-    if not path.is_file():
-        return None
-    last = None
-    for line in path.read_text().splitlines():
-        try:
-            it = json.loads(line)["iteration"]
-        except (json.JSONDecodeError, KeyError, TypeError):
-            continue
-        last = it if last is None else max(last, it)
-    return last
+    return max((it for _, it in _whole_records(path)), default=None) if path.is_file() else None
 
 
 class EventFile:

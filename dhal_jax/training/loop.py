@@ -104,10 +104,11 @@ def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=None, stop=None)
             write_text_atomic(run_dir / "config.json", config_json(cfg))    # a kill keeps the old one
         logger = MetricsLogger(run_dir, start_iteration=int(ts.iteration),
                                tensorboard=cfg.tensorboard, stream=stream)
-        if resume and int(ts.iteration) == 0:
+        restored = resume and ckpt.latest_step() is not None
+        if resume and not restored:
             logger.message(f"no checkpoint in {ckpt.directory} yet: starting from iteration 0")
         try:
-            return _train_loop(trainer, ckpt, logger, ts, cfg, resumed=resume, stop=stop)
+            return _train_loop(trainer, ckpt, logger, ts, cfg, resumed=restored, stop=stop)
         finally:
             logger.close()
     finally:
@@ -146,11 +147,10 @@ def resume_state(trainer: Trainer, ckpt: Checkpointer, cfg: TrainConfig, run_dir
     refused (``CheckpointError``): restarting it would throw its progress away."""
     if ckpt.latest_step() is None:
         logged = last_logged_iteration(run_dir / "metrics.jsonl")
-        saved = _saved_config(run_dir, cfg)
-        if logged is not None and logged >= first_checkpoint(saved):
+        first = first_checkpoint(_saved_config(run_dir, cfg))
+        if logged is not None and logged >= first:
             raise CheckpointError(f"no checkpoint in {ckpt.directory}, but metrics.jsonl logs iteration "
-                                  f"{logged}, past the first checkpoint (iteration {first_checkpoint(saved)}); "
-                                  f"start a new run")
+                                  f"{logged}, past the first checkpoint (iteration {first}); start a new run")
         return trainer.init_state(cfg.seed)
     fresh = None if ckpt.read_meta().get("env_state_saved", True) else ".env_state"
     ts, meta = ckpt.restore(trainer.abstract_state(), fresh_prefix=fresh)
