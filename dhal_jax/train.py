@@ -16,11 +16,13 @@ Usage::
 learner configs (``env.scene=slope``, ``learner.num_modes=3``). ``--out DIR`` (default
 ``runs/<preset>-<UTC timestamp>``) must not exist; ``--resume DIR`` continues a run from its
 latest checkpoint with its saved config, where only iterations/chunk/checkpointing/logging
-fields (``RESUMABLE``) and ``--devices`` may change. Bad input prints one ``error: ...`` line
-and exits with status 2; a non-finite loss or reward stops the run (status 1) naming the
-iteration, keeping the last good checkpoint. Ctrl-C (SIGINT) stops gracefully: the running
-chunk finishes and is checkpointed (status 130); a second Ctrl-C aborts at once, keeping the
-last periodic checkpoint.
+fields (``RESUMABLE``) and ``--devices`` may change; a run killed before its first checkpoint
+resumes from iteration 0. Bad input, and a run dir that cannot be written (a full disk
+among them), print one ``error: ...`` line and exit with status 2; a non-finite loss or
+reward stops the run (status 1) naming the iteration, keeping the last good checkpoint.
+Ctrl-C (SIGINT) stops gracefully: the running chunk finishes and is checkpointed (status
+130); a second Ctrl-C aborts at once, keeping the last periodic checkpoint. SIGKILL at any
+moment leaves a run dir that ``--resume`` continues exactly (``checkpoint_env_state``).
 
 A run directory holds ``config.json`` (resolved config), ``checkpoints/<iteration>/``
 (orbax, see ``io/checkpoints.py``), ``metrics.jsonl`` (one record per iteration; its keys
@@ -40,6 +42,7 @@ from dhal_jax import parallel
 from dhal_jax.config import PRESETS, RESUMABLE, apply_overrides, build_config, config_json, parse_overrides
 from dhal_jax.config_utils import ConfigError, OneLineParser, check, parse_value
 from dhal_jax.io.checkpoints import CheckpointError
+from dhal_jax.io.files import check_writable
 from dhal_jax.training.loop import GracefulStop, TrainingDiverged, run, saved_config
 from dhal_jax.training.seeds import check_group, parse_seeds, run_seeds, seed_dirs
 from dhal_jax.runtime import configure_process
@@ -84,6 +87,7 @@ def resolve_args(args: argparse.Namespace) -> tuple:
         for key in overrides:
             check(key in RESUMABLE, f"cannot change {key!r} when resuming (allowed: {', '.join(RESUMABLE)})")
         overrides["devices"] = str(devices)
+        check_writable(run_dir, folder=True)
         if group:
             return check_group(tuple(apply_overrides(saved_config(d), overrides) for d in group)), run_dir, True
         return apply_overrides(saved_config(run_dir), overrides), run_dir, True
@@ -93,6 +97,7 @@ def resolve_args(args: argparse.Namespace) -> tuple:
     cfg = build_config(preset, overrides, devices=devices)
     run_dir = Path(args.out or f"runs/{preset}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}")
     check(not run_dir.exists(), f"{run_dir} already exists; pick another --out or use --resume")
+    check_writable(run_dir, folder=True)
     if seeds is not None:
         return check_group(tuple(dataclasses.replace(cfg, seed=s) for s in seeds)), run_dir, False
     return cfg, run_dir, False
@@ -125,8 +130,8 @@ def main(argv=None) -> int:
         with GracefulStop() as stop:
             train = run_seeds if group else run
             ts = train(cfg, run_dir, resume=resume, stop=stop)
-    except (ConfigError, CheckpointError) as e:     # a checkpoint that cannot be resumed
-        return _fail(e, 2)
+    except (ConfigError, CheckpointError, OSError) as e:    # a checkpoint that cannot be resumed,
+        return _fail(e, 2)                                   # a run dir that cannot be written
     except TrainingDiverged as e:
         return _fail(e, 1)
     except KeyboardInterrupt:

@@ -27,6 +27,7 @@ from pathlib import Path
 from dhal_jax.config_utils import ConfigError, OneLineParser
 from dhal_jax.experiments import campaign
 from dhal_jax.experiments.campaign import SCENARIOS, read_json, trained_iterations
+from dhal_jax.io.files import check_writable, json_lines, write_text_atomic
 
 #: Paper Table III, DHAL on the real robot (success %).
 PAPER_REAL = {"ceramic": 100, "carpet": 100, "disturbance": 100, "slope": 80, "step": 100, "uneven": 60}
@@ -51,6 +52,7 @@ def parse_args(argv):
     args = p.parse_args(argv)
     campaign.check_common(args, none_ok=False)
     args.out = Path(args.out or f"runs/{args.preset}_s{args.seed}")
+    check_writable(args.out, folder=True)
     return args
 
 
@@ -75,7 +77,7 @@ def evaluate(args) -> dict:
 
 def summary(args, evals: dict) -> dict:
     cfg = read_json(args.out / "config.json")
-    pieces = [json.loads(line) for line in (args.out / "recipe_pieces.jsonl").read_text().splitlines()]
+    pieces = [piece for _, piece in json_lines(args.out / "recipe_pieces.jsonl")]    # a kill may cut the last
     iterations = trained_iterations(args.out)
     table = {}
     for s, r in evals.items():
@@ -122,7 +124,7 @@ def main(argv=None) -> int:
     subprocess.run([sys.executable, "-m", "dhal_jax.io.plots", str(args.out)], check=True,
                    stdout=subprocess.DEVNULL)
     results = summary(args, evals)
-    (args.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    write_text_atomic(args.out / "results.json", json.dumps(results, indent=2) + "\n")
     for s, t in results["scenarios"].items():
         print(f"{s:12s} {t['success']:5.1f} %  (target {t['target']} %, paper {t['paper_real_robot']} %)"
               f"{'' if t['met'] else '  below target'}")

@@ -27,6 +27,7 @@ from typing import NamedTuple
 import jax
 
 from dhal_jax.config import PRESETS, build_config, parse_overrides
+from dhal_jax.io.files import write_text_atomic
 from dhal_jax.config_utils import ConfigError, check
 from dhal_jax.eval import SCENARIOS
 from dhal_jax.io.checkpoints import CheckpointError
@@ -328,8 +329,8 @@ def write_results(out: Path, results: dict, table: str) -> None:
     """``out/results.json`` and ``out/results.md`` (the table); prints the table and where
     the results are."""
     out.mkdir(parents=True, exist_ok=True)
-    (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
-    (out / "results.md").write_text(table)
+    write_text_atomic(out / "results.json", json.dumps(results, indent=2) + "\n")
+    write_text_atomic(out / "results.md", table)
     print(table, end="")
     print(f"results: {out / 'results.json'}")
 

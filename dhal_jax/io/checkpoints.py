@@ -10,7 +10,10 @@ A run directory holds ``checkpoints/<iteration>/`` with three orbax items:
   one clear line.
 
 Orbax writes each checkpoint into a temporary folder and renames it when complete, so a run
-killed mid-save leaves the previous checkpoint intact. Usage::
+killed mid-save leaves the previous checkpoint intact (a writing ``Checkpointer`` removes such
+leftover folders when it opens). A checkpoint past ``keep`` is first renamed into
+``.deleted/`` and then removed, so a kill during the removal leaves no half-deleted checkpoint
+among the listed ones. Usage::
 
     ckpt = Checkpointer(run_dir / "checkpoints", keep=3)
     ckpt.save(step, train_state, train_state.learner.params.network, {"config": cfg_dict})
@@ -20,6 +23,9 @@ killed mid-save leaves the previous checkpoint intact. Usage::
 
 import contextlib
 import logging
+import os
+import re
+import shutil
 import sys
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -68,29 +74,39 @@ def check_layout(saved: list, wanted: list) -> None:
 
 @contextlib.contextmanager
 def _quiet_orbax():
-    """Silence orbax's coroutine tracebacks while a failing read is turned into one line.
+    """Silence orbax's background reports while a failing read or write becomes one line.
 
-    A read that fails on corrupt array files leaves tensorstore reads behind. They finish
-    after orbax closed its event loop, raising "Event loop is closed" as unraisable errors,
-    and asyncio reports their tasks' exceptions as "never retrieved" when it collects
-    them, some at interpreter exit. After a failed read, those two stay silenced."""
+    A read that fails on corrupt array files, or a write that fails on a full disk, leaves
+    tensorstore work behind. It finishes after orbax closed its event loop, raising "Event
+    loop is closed" as unraisable errors; asyncio reports their tasks' exceptions as "never
+    retrieved" when it collects them, and orbax's worker threads log their failures (absl
+    ERROR records with tracebacks), some at interpreter exit. After a failure, these stay
+    silenced."""
     hook = sys.unraisablehook
     sys.unraisablehook = lambda *_: None
+    logging.getLogger("absl").addFilter(_drop_worker_failure)
     try:
         try:
             yield
         finally:
             sys.unraisablehook = hook
+            logging.getLogger("absl").removeFilter(_drop_worker_failure)
     except CheckpointError:
-        _silence_leftover_reads()
+        _silence_leftovers()
         raise
 
 
-def _silence_leftover_reads() -> None:
-    """From now on, drop the two kinds of report a failed read's leftover reads make."""
+def _silence_leftovers() -> None:
+    """From now on, drop the reports a failed read's or write's leftover work makes."""
     hook = sys.unraisablehook
     sys.unraisablehook = lambda u: None if _is_closed_loop_error(u.exc_value) else hook(u)
     logging.getLogger("asyncio").addFilter(_drop_never_retrieved)   # a no-op once added
+    logging.getLogger("absl").addFilter(_drop_worker_failure)
+
+
+def _drop_worker_failure(record: logging.LogRecord) -> bool:
+    """Logging filter: False for orbax's "<worker thread> raised an exception" reports."""
+    return "_SignalingThread.run() raised an exception" not in record.getMessage()
 
 
 def _is_closed_loop_error(error) -> bool:
@@ -102,13 +118,19 @@ def _drop_never_retrieved(record: logging.LogRecord) -> bool:
     return not record.getMessage().split("\n", 1)[0].endswith("exception was never retrieved")
 
 
-class Checkpointer:
-    """Saves and restores train states under ``directory`` (one sub-folder per step)."""
+#: Sub-folder of a checkpoints dir that old checkpoints are renamed into before removal.
+DELETED = ".deleted"
 
-    def __init__(self, directory, keep: int = 3, create: bool = True):
+
+class Checkpointer:
+    """Saves and restores train states under ``directory`` (one sub-folder per step);
+    ``read_only`` for a reader (eval, play): it leaves a running save's folder alone."""
+
+    def __init__(self, directory, keep: int = 3, create: bool = True, read_only: bool = False):
         self.directory = Path(directory).resolve()
-        options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=create,
-                                               enable_async_checkpointing=False)
+        options = ocp.CheckpointManagerOptions(
+            max_to_keep=keep, create=create and not read_only, enable_async_checkpointing=False,
+            cleanup_tmp_directories=not read_only, todelete_subdir=DELETED)
         self._manager = ocp.CheckpointManager(self.directory, item_names=ITEMS, options=options)
 
     def latest_step(self):
@@ -118,12 +140,20 @@ class Checkpointer:
         return list(self._manager.all_steps())
 
     def save(self, step: int, train_state, policy_params, meta: dict) -> None:
+        """Write checkpoint ``step`` (whole or not at all); ``CheckpointError`` when it cannot
+        be written (a full disk, say), the checkpoints before it kept."""
         meta = dict(meta, step=int(step), layout=layout(train_state))
-        self._manager.save(int(step), args=ocp.args.Composite(
-            train_state=ocp.args.StandardSave(_nonempty_leaves(train_state)),
-            policy=ocp.args.StandardSave(policy_params),
-            meta=ocp.args.JsonSave(meta)))
-        self._manager.wait_until_finished()
+        with _quiet_orbax():
+            try:
+                self._manager.save(int(step), args=ocp.args.Composite(
+                    train_state=ocp.args.StandardSave(_nonempty_leaves(train_state)),
+                    policy=ocp.args.StandardSave(policy_params),
+                    meta=ocp.args.JsonSave(meta)))
+                self._manager.wait_until_finished()
+            except Exception as e:  # noqa: BLE001 - orbax and tensorstore raise many kinds
+                raise CheckpointError(f"cannot write checkpoint {self.directory / str(step)}: "
+                                      f"{_os_error(e) or _first_line(e)}") from None
+        shutil.rmtree(self.directory / DELETED, ignore_errors=True)
 
     def discard_after(self, step: int) -> None:
         """Delete the checkpoints of steps after ``step`` (a seed group resuming from the
@@ -219,6 +249,13 @@ def _empty_like(x):
     return jax.device_put(jnp.zeros(x.shape, x.dtype), sharding) if sharding else jnp.zeros(x.shape, x.dtype)
 
 
+def _os_error(e: Exception) -> str:
+    """The system's words for the OS error inside a tensorstore error ("File too large",
+    "No space left on device"), or ""."""
+    found = re.search(r"os_error_code='?(\d+)", str(e))
+    return os.strerror(int(found.group(1))) if found else ""
+
+
 def _first_line(e: Exception, limit: int = 400) -> str:
     """``Type: first line`` of ``e``, without tensorstore's spec dump and at most ``limit``
     characters of text."""
@@ -255,7 +292,7 @@ def resolve_checkpoint(path) -> tuple:
 def load_policy(path, step=None) -> Policy:
     """Load a trained policy from a run dir (latest checkpoint) or a checkpoint dir."""
     directory, found_step = resolve_checkpoint(path)
-    ckpt = Checkpointer(directory, create=False)
+    ckpt = Checkpointer(directory, read_only=True)
     try:
         params, meta = ckpt.restore_policy(step if step is not None else found_step)
     finally:

@@ -1,38 +1,89 @@
 """Training metrics: one JSON line per iteration, TensorBoard scalars, a live progress line.
 
 ``MetricsLogger(run_dir)`` appends to ``run_dir/metrics.jsonl`` and writes TensorBoard
-events under ``run_dir/tb/`` (tensorboardX); with ``wandb_project`` set it also logs every
-record to Weights & Biases (the ``wandb`` extra; the run's id is its directory name, so a
-resumed run continues the same W&B run). On resume from iteration ``s`` it first drops
-records of iterations >= ``s`` (left by the killed run after its last checkpoint) from
-``metrics.jsonl`` and TensorBoard (W&B keeps the first value logged at a step). ``progress_line`` formats the one-line status the trainer prints after every chunk.
+events under ``run_dir/tb/`` (one event file per process, tensorboardX's record writer); with
+``wandb_project`` set it also logs every record to Weights & Biases (the ``wandb`` extra; the
+run's id is its directory name, so a resumed run continues the same W&B run). On resume from
+iteration ``s`` it first drops records of iterations >= ``s`` (left by the killed run after
+its last checkpoint) from ``metrics.jsonl``, and its event file starts with TensorBoard's
+restart marker at step ``s`` (a ``SessionLog.START``: TensorBoard hides the older files'
+events from ``s`` on); W&B keeps the first value logged at a step. ``write`` returns when
+the records are in both files, so a checkpoint saved after it never runs ahead of the log.
+``progress_line`` formats the one-line status the trainer prints after every chunk.
 """
 
+import contextlib
 import json
 import math
 import os
 import sys
+import time
 from pathlib import Path
 
 from dhal_jax.config_utils import ConfigError
 from dhal_jax.envs.rewards import GROUPS
+from dhal_jax.io.files import json_lines, write_text_atomic
+
+
+def _whole_records(path: Path) -> list:
+    """``(line, iteration)`` of each whole record of a ``metrics.jsonl``."""
+    return [(line, rec["iteration"]) for line, rec in json_lines(path)
+            if isinstance(rec, dict) and isinstance(rec.get("iteration"), int)]
 
 
 def _truncate_jsonl(path: Path, start_iteration: int) -> None:
     """Keep the whole records of iterations < ``start_iteration``; replaced atomically, so a
     kill during the rewrite leaves the old file."""
-    if not path.exists():
-        return
-    kept = []
-    for line in path.read_text().splitlines():
+    if path.exists():
+        kept = [line for line, it in _whole_records(path) if it < start_iteration]
+        write_text_atomic(path, "".join(k + "\n" for k in kept))
+
+
+def last_logged_iteration(path) -> int | None:
+    """The highest iteration of a whole record in a ``metrics.jsonl`` (None: no record)."""
+    path = Path(path)
+    return max((it for _, it in _whole_records(path)), default=None) if path.is_file() else None
+
+
+class EventFile:
+    """TensorBoard scalars in a new event file of ``logdir``, written synchronously
+    (tensorboardX's ``SummaryWriter`` queues events for a thread, so an event logged before
+    a kill could be missing although the checkpoint after it was written). It opens with
+    the restart marker at ``start_step``."""
+
+    def __init__(self, logdir, start_step: int):
+        from tensorboardX.event_file_writer import EventsWriter
+        from tensorboardX.proto.event_pb2 import Event, SessionLog
+        from tensorboardX.summary import scalar
+
+        self._event, self._scalar, self.logdir = Event, scalar, logdir
+        with self._naming_errors():
+            os.makedirs(logdir, exist_ok=True)
+            self._writer = EventsWriter(os.path.join(logdir, "events"), f".{os.getpid()}")
+            self._writer.write_event(Event(wall_time=time.time(), step=start_step,
+                                           session_log=SessionLog(status=SessionLog.START)))
+            self._writer.flush()
+
+    @contextlib.contextmanager
+    def _naming_errors(self):
         try:
-            if json.loads(line)["iteration"] < start_iteration:
-                kept.append(line)
-        except (json.JSONDecodeError, KeyError, TypeError):
-            continue  # a line cut short by a kill
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text("".join(k + "\n" for k in kept))
-    os.replace(tmp, path)
+            yield
+        except OSError as err:
+            raise OSError(err.errno, f"cannot write TensorBoard events in {self.logdir}: "
+                                     f"{err.strerror or err}") from None
+
+    def add_scalars(self, step: int, scalars: dict) -> None:
+        now = time.time()
+        with self._naming_errors():
+            for key, value in scalars.items():
+                self._writer.write_event(self._event(wall_time=now, step=step, summary=self._scalar(key, value)))
+
+    def flush(self) -> None:
+        with self._naming_errors():
+            self._writer.flush()
+
+    def close(self) -> None:
+        self._writer.close()
 
 
 def _wandb_run(project: str, run_dir: Path, config: dict):
@@ -80,26 +131,33 @@ class MetricsLogger:
         self.path = run_dir / "metrics.jsonl"
         self._wandb = _wandb_run(wandb_project, run_dir, config or {}) if wandb_project else None
         _truncate_jsonl(self.path, start_iteration)
-        self._file = self.path.open("a")
-        self._tb = None
-        if tensorboard:
-            from tensorboardX import SummaryWriter
-            self._tb = SummaryWriter(str(run_dir / "tb"), purge_step=start_iteration or None)
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+        self._tb = EventFile(run_dir / "tb", start_iteration) if tensorboard else None
         self.stream = sys.stdout if stream is None else stream
         self._live = hasattr(self.stream, "isatty") and self.stream.isatty()
 
     def write(self, records: list) -> None:
+        self._append("".join(json.dumps(rec) + "\n" for rec in records).encode())
         for rec in records:
-            self._file.write(json.dumps(rec) + "\n")
             scalars = {k: v for k, v in rec.items() if k != "iteration" and isinstance(v, (int, float))}
             if self._tb is not None:
-                for key, value in scalars.items():
-                    self._tb.add_scalar(key, value, rec["iteration"])
+                self._tb.add_scalars(rec["iteration"], scalars)
             if self._wandb is not None:
                 self._wandb.log(scalars, step=rec["iteration"])
-        self._file.flush()
         if self._tb is not None:
             self._tb.flush()
+
+    def _append(self, data: bytes) -> None:
+        """Append whole lines to metrics.jsonl: a write that fails (a full disk) is undone, so
+        no torn record stays behind."""
+        end = os.lseek(self._fd, 0, os.SEEK_END)
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(self._fd, view):]
+        except OSError as err:
+            os.ftruncate(self._fd, end)
+            raise OSError(err.errno, f"cannot write {self.path}: {err.strerror or err}") from None
 
     def progress(self, line: str) -> None:
         """Print ``line``; redrawn in place on a terminal, one line per chunk otherwise."""
@@ -118,7 +176,7 @@ class MetricsLogger:
     def close(self) -> None:
         if self._live:
             self.stream.write("\n")
-        self._file.close()
+        os.close(self._fd)
         if self._tb is not None:
             self._tb.close()
         if self._wandb is not None:

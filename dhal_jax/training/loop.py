@@ -1,7 +1,8 @@
 """The host loop of a run: chunks, metrics records, progress, checkpoints, resume checks.
 
 ``run(cfg, run_dir)`` trains in a new run directory, or resumes one from its latest
-checkpoint. Record keys of ``metrics.jsonl`` (``chunk_records``): ``iteration`` (0-based),
+checkpoint (a run killed before its first checkpoint starts again from iteration 0).
+Record keys of ``metrics.jsonl`` (``chunk_records``): ``iteration`` (0-based),
 ``env_steps`` (total after it), ``env_steps_per_s`` and ``seconds`` (host-side, per chunk),
 ``reward/<group>`` and ``reward/total`` (mean per env step), every env metric
 (``glide/<term>``, ``push/<term>``, ``sim2real/<term>``, ``phase``, indicators; mean per
@@ -23,6 +24,8 @@ checkpoint; ``GracefulStop`` turns the first SIGINT into a stop after the runnin
 import dataclasses
 import json
 import math
+import os
+import shutil
 import signal
 import sys
 import threading
@@ -34,9 +37,10 @@ import jax
 import jax.numpy as jnp
 
 from dhal_jax.config import TrainConfig, config_from_dict, config_json, core_dict
-from dhal_jax.config_utils import to_dict
+from dhal_jax.config_utils import ConfigError, to_dict
 from dhal_jax.io.checkpoints import CheckpointError, Checkpointer
-from dhal_jax.io.metrics import GROUPS, MetricsLogger, RateMeter, progress_line
+from dhal_jax.io.files import write_text_atomic
+from dhal_jax.io.metrics import GROUPS, MetricsLogger, RateMeter, last_logged_iteration, progress_line
 from dhal_jax.training.step import Trainer, TrainState, get_trainer, is_count_metric
 
 
@@ -96,16 +100,20 @@ def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=None, stop=None,
     trainer = get_trainer(cfg)
     if not resume:
         ts = trainer.init_state(cfg.seed)     # a bad init_from fails before the run dir exists
-        run_dir.mkdir(parents=True, exist_ok=False)
-    ckpt = Checkpointer(run_dir / "checkpoints", keep=cfg.keep_checkpoints, create=not resume)
+        create_run_dir(run_dir, cfg)
+    ckpt = Checkpointer(run_dir / "checkpoints", keep=cfg.keep_checkpoints)
     try:
         if resume:
-            ts = restore_state(trainer, ckpt, cfg)
-        (run_dir / "config.json").write_text(config_json(cfg))
+            ts = resume_state(trainer, ckpt, cfg, run_dir)
+            write_text_atomic(run_dir / "config.json", config_json(cfg))    # a kill keeps the old one
         logger = MetricsLogger(run_dir, start_iteration=int(ts.iteration), tensorboard=cfg.tensorboard,
                                stream=stream, wandb_project=cfg.wandb_project, config=to_dict(cfg))
+        restored = resume and ckpt.latest_step() is not None
+        if resume and not restored:
+            logger.message(f"no checkpoint in {ckpt.directory} yet: starting from iteration 0")
         try:
-            return train_loop(trainer, [Run(cfg, ckpt, logger)], ts, resumed=resume, stop=stop, on_chunk=on_chunk)
+            return train_loop(trainer, [Run(cfg, ckpt, logger)], ts, resumed=restored, stop=stop,
+                              on_chunk=on_chunk)
         finally:
             logger.close()
     finally:
@@ -114,14 +122,58 @@ def run(cfg: TrainConfig, run_dir, resume: bool = False, stream=None, stop=None,
 
 def saved_config(run_dir) -> TrainConfig:
     """The config a run directory was trained with (its ``config.json``); CheckpointError
-    when it is missing or unreadable."""
+    naming what is wrong when it is missing, unreadable or not a run config."""
     path = Path(run_dir) / "config.json"
-    if not path.exists():
+    if not path.is_file():
         raise CheckpointError(f"no config.json in {run_dir}")
     try:
         return config_from_dict(json.loads(path.read_text()))
     except json.JSONDecodeError as e:
         raise CheckpointError(f"corrupt {path}: {e}") from None
+    except ConfigError as e:
+        raise CheckpointError(f"{path}: {e}") from None
+    except (KeyError, TypeError, AttributeError, ValueError) as e:    # valid JSON, not a config
+        raise CheckpointError(f"{path} is not a run config ({type(e).__name__}: {e})") from None
+
+
+def create_run_dir(run_dir: Path, cfg: TrainConfig) -> None:
+    """``run_dir`` with its ``config.json``, made whole or not at all (built beside it and
+    renamed), so that a run killed at any moment can be resumed."""
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = run_dir.with_name(f".{run_dir.name}.{os.getpid()}.tmp")
+    tmp.mkdir()
+    try:
+        (tmp / "config.json").write_text(config_json(cfg))
+        if run_dir.exists():
+            raise ConfigError(f"{run_dir} already exists; pick another --out or use --resume")
+        os.rename(tmp, run_dir)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def first_checkpoint(cfg: TrainConfig) -> int:
+    """The iteration of a run's first periodic checkpoint (``train_loop``'s rule)."""
+    it = 0
+    while it < cfg.iterations:
+        prev, it = it, it + min(cfg.chunk, cfg.iterations - it)
+        if it // cfg.checkpoint_every > prev // cfg.checkpoint_every:
+            return it
+    return cfg.iterations
+
+
+def resume_state(trainer: Trainer, ckpt: Checkpointer, cfg: TrainConfig, run_dir: Path) -> TrainState:
+    """The state a resumed run continues from: its latest checkpoint (``restore_state``); or,
+    for a run killed before its first checkpoint was written, the fresh state of iteration 0.
+    A run whose log went past its first checkpoint but has none left is refused
+    (``CheckpointError``): restarting it would throw its progress away."""
+    if ckpt.latest_step() is None:
+        logged = last_logged_iteration(run_dir / "metrics.jsonl")
+        first = first_checkpoint(saved_config(run_dir))
+        if logged is not None and logged >= first:
+            raise CheckpointError(f"no checkpoint in {ckpt.directory}, but metrics.jsonl logs iteration "
+                                  f"{logged}, past the first checkpoint (iteration {first}); start a new run")
+        return trainer.init_state(cfg.seed)
+    return restore_state(trainer, ckpt, cfg)
 
 
 def restore_state(trainer: Trainer, ckpt: Checkpointer, cfg: TrainConfig, step=None) -> TrainState:
