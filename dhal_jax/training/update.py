@@ -204,8 +204,9 @@ def prepare_samples(params: Params, batch: Transition, cfg: LearnerConfig, axis_
     g = cfg.num_critics
     weight = jnp.ones(batch.done.shape, jnp.float32) if batch.weight is None else batch.weight
     valid = weight > 0
-    adv, returns = gae(merge_rewards(batch.reward, cfg), batch.value[..., :g], batch.done, batch.truncation,
-                       batch.bootstrap_value[..., :g], batch.last_value[..., :g], cfg.gamma, cfg.lam, weight)
+    with jax.named_scope("gae"):
+        adv, returns = gae(merge_rewards(batch.reward, cfg), batch.value[..., :g], batch.done, batch.truncation,
+                           batch.bootstrap_value[..., :g], batch.last_value[..., :g], cfg.gamma, cfg.lam, weight)
     adv = losses.normalise_advantages(adv, cfg.adv_eps, axis_name, weight)
     obs = _zero_where_masked(batch.obs, valid)
     if batch.mode is None:
