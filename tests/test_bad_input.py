@@ -175,7 +175,7 @@ IN_PROCESS = [
      None),
     # train: resuming a wrong run dir
     ("train-resume-missing", "train", ["--resume", "{work}/nowhere"], "no config.json in", None),
-    ("train-resume-a-file", "train", ["--resume", "{work}/file"], "no config.json in", a_file),
+    ("train-resume-a-file", "train", ["--resume", "{work}/file"], "is a file, not a folder", a_file),
     ("train-resume-with-preset", "train", ["--resume", "{work}/run", "--preset", "smoke"],
      "--resume takes neither", copy_run),
     ("train-resume-core-change", "train", ["--resume", "{work}/run", "num_envs=8"], "cannot change 'num_envs'",
@@ -245,7 +245,7 @@ IN_PROCESS = [
     ("bench-zero-envs", "bench", ["env", "--envs", "0"], "--envs and --steps must be >= 1", None),
     ("bench-unknown-scene", "bench", ["env", "--scene", "moon"], "unknown scene 'moon'", None),
     ("bench-train-unknown-key", "bench", ["train", "--preset", "smoke", "bogus=1"], "unknown key 'bogus'", None),
-    ("bench-zero-repeats", "bench", ["learner", "--repeats", "0"], "--iterations and --repeats must be >= 1", None),
+    ("bench-zero-repeats", "bench", ["learner", "--repeats", "0"], "--iterations, --repeats and --seeds must be >= 1", None),
     ("bench-cost-unknown-preset", "bench", ["cost", "--preset", "nope"], "unknown preset 'nope'", None),
     # the experiments
     ("criteria-stats-unknown-scenario", "experiments.criteria_stats", ["--scenario", "ceramic,moon"],
