@@ -13,7 +13,8 @@ from pathlib import Path
 
 import nbformat
 import pytest
-from nbclient import NotebookClient
+
+from dhal_jax.io import notebook_run
 
 ROOT = Path(__file__).resolve().parent.parent
 NOTEBOOKS = ROOT / "notebooks"
@@ -22,14 +23,10 @@ PLAY_FILES = ("rollout.mcap", "rollout.mp4", "fig9_modes.png", "fig6_prediction.
 
 
 def execute(name: str, **env) -> nbformat.NotebookNode:
-    """Run notebook ``name`` in a fresh kernel with ``env`` added to its environment."""
-    nb = nbformat.read(NOTEBOOKS / name, as_version=4)
-    kernel_env = dict(os.environ, DHAL_NOTEBOOK_FAST="1", JAX_PLATFORMS="cpu",
-                      PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])),
-                      **{k: str(v) for k, v in env.items()})
-    NotebookClient(nb, timeout=900, kernel_name="python3",
-                   resources={"metadata": {"path": str(NOTEBOOKS)}}).execute(env=kernel_env)
-    return nb
+    """Run notebook ``name`` in a fresh kernel at tiny sizes, with ``env`` added to its environment."""
+    return notebook_run.execute(NOTEBOOKS / name, dict(
+        DHAL_NOTEBOOK_FAST="1", JAX_PLATFORMS="cpu",
+        PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])), **env), timeout_s=900)
 
 
 def outputs(nb) -> list:
@@ -95,6 +92,19 @@ def test_quickstart_plays_the_shipped_policy_and_trains(quickstart):
     assert '"success_rate"' in printed
     assert "[" + "#" * 30 + "] 2/2 iterations" in printed   # the live bar, updated in place to the end
     assert "compiling a 1-iteration chunk" in printed       # the trainer's lines under the bar
+    shown = notebook_run.figures(nb)                        # what `notebook_run --out` writes
+    assert len(shown) >= 4 and all(png.startswith(b"\x89PNG") for png in shown.values())
+    curves = nb.cells[int(max(shown)[4:6])]                   # the last figure: the training curves
+    assert "plot_training_curves" in "".join(curves.source)
+
+
+def test_notebook_run_refuses_bad_input(tmp_path, capsys):
+    assert notebook_run.main([str(tmp_path / "missing.ipynb"), "--out", str(tmp_path / "o")]) == 2
+    (tmp_path / "file").write_text("")
+    assert notebook_run.main([str(NOTEBOOKS / "quickstart.ipynb"), "--out", str(tmp_path / "file")]) == 2
+    assert notebook_run.main([str(NOTEBOOKS / "quickstart.ipynb")]) == 2
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 3 and all(line.startswith("error: ") for line in lines), lines
 
 
 def test_colab_notebook_resumes_evaluates_and_plays(quickstart, tmp_path):
