@@ -11,7 +11,8 @@ sets them; ``--nominal`` turns the randomisation off (nominal robot and floor); 
 ``env.KEY=VALUE`` arguments change the policy's env config under the scenario's settings
 (e.g. ``env.sim_dt=0.01 env.decimation=2``, a coarser world at the same control rate):
 
-    ceramic      flat ground, the training config's friction range and rolling force
+    ceramic      flat ground (``mjcf/scene_flat.xml``, whatever scene the policy trained in),
+                 the training config's friction range and rolling force
     carpet       flat, friction 2.0 and a 10 N rolling resistance on the deck (the paper's
                  rolling force, lower bound, turned against the motion: rolling_sign -1):
                  a grippy floor on which the board rolls worse
@@ -59,12 +60,12 @@ RIGHT_FEET = [robot.LEGS.index("FR"), robot.LEGS.index("RR")]
 #: Names of the last axis of a rollout's ``failure_causes`` (``rollout.FAILURE_METRICS``).
 FALL_CAUSES = CAUSES + ("physics_fault",)
 
-_SCENARIO_OVERRIDES = {
-    "ceramic": {},
-    "carpet": dict(randomize=True, randomize_friction=True, friction_range=(2.0, 2.0),
+_SCENARIO_OVERRIDES = {     # ceramic, carpet, disturbance: flat whatever scene the policy trained in
+    "ceramic": dict(scene="flat"),
+    "carpet": dict(scene="flat", randomize=True, randomize_friction=True, friction_range=(2.0, 2.0),
                    rolling_friction=True, rolling_sign=-1.0,
                    randomize_rolling_force=True, rolling_force_range=(10.0, 10.0)),
-    "disturbance": dict(push_robots=True, push_interval_s=3.0, push_max_vel=0.5),
+    "disturbance": dict(scene="flat", push_robots=True, push_interval_s=3.0, push_max_vel=0.5),
     "slope": dict(scene="slope"),
     "step": dict(scene="step"),
     "uneven": dict(scene="uneven"),

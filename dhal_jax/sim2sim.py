@@ -31,6 +31,7 @@ from dhal_jax.envs.phase import phase_init, phase_step, phase_value
 from dhal_jax.envs.randomization import rolling_friction_force, sample_dr
 from dhal_jax.envs.sim import SceneIndex, load_scene
 from dhal_jax.envs.skateboard import RESET_KEYS
+from dhal_jax.envs.terrain import HeightField
 from dhal_jax.envs.termination import CAUSES, termination_causes
 from dhal_jax.envs.types import SimFrame
 from dhal_jax.eval import check_episodes, parser, run_cli, scenario_config, summarize
@@ -95,13 +96,15 @@ def apply_dr(model, base, idx: SceneIndex, dr) -> None:
     model.body_ipos[idx.trunk] = base.body_ipos[idx.trunk] + np.asarray(dr.com_offset)
 
 
-def _observe(cfg, sim, contacts, phase, command, last_action, dr, key, history):
-    """Contacts, observations and failure causes of a new SimFrame (the world's functions)."""
+def _observe(cfg, terrain, sim, contacts, phase, command, last_action, dr, key, history):
+    """Contacts, observations and failure causes of a new SimFrame (the world's functions;
+    ``terrain``: the floor's ``HeightField`` or None, as ``SkateboardEnv.ground_height``)."""
     contacts = detect_contacts(sim, contacts, cfg)
     pv = phase_value(phase, command, cfg)
     frame = actor_frame(sim, command, last_action, pv, key, cfg)
     history = fill_history(frame, cfg.history_len) if history is None else push_history(history, frame)
-    obs = {"actor": history, "critic": critic_obs(sim, command, last_action, pv, contacts, dr, phase),
+    ground = 0.0 if terrain is None else terrain.height(sim.feet_pos[:, :2])
+    obs = {"actor": history, "critic": critic_obs(sim, command, last_action, pv, contacts, dr, phase, ground),
            "dynamics": jnp.concatenate([clean_frame(sim, pv), contacts.free_feet])}
     return obs, contacts, termination_causes(sim, cfg)
 
@@ -109,8 +112,9 @@ def _observe(cfg, sim, contacts, phase, command, last_action, dr, key, history):
 @functools.lru_cache(maxsize=8)
 def _jitted(cfg, learner_config):
     """Jitted reset-observation, step-observation, phase, policy and rolling-force functions."""
-    reset_obs = jax.jit(lambda *a: _observe(cfg, *a, None))
-    step_obs = jax.jit(functools.partial(_observe, cfg))
+    terrain = HeightField.of_floor(load_scene(cfg))
+    reset_obs = jax.jit(lambda *a: _observe(cfg, terrain, *a, None))
+    step_obs = jax.jit(functools.partial(_observe, cfg, terrain))
     phase = jax.jit(lambda ps, command: phase_step(ps, command, cfg.control_dt, cfg))
     policy = jax.jit(lambda params, obs: act(params, obs, jax.random.PRNGKey(0), learner_config,
                                               deterministic=True))

@@ -9,7 +9,9 @@ import math
 
 from dhal_jax.config_utils import check
 
-SCENES = ("flat", "slope", "step", "uneven")
+#: mjcf/scene_<name>.xml: flat (training), the test scenes slope, step, uneven (dhal_jax.eval),
+#: rough (training on patches of bumps, ramps and steps, mjcf/make_rough.py)
+SCENES = ("flat", "slope", "step", "uneven", "rough")
 SOLVERS = ("newton", "cg")
 
 
@@ -120,6 +122,10 @@ class EnvConfig:
     fault_max_position: float = 1000.0  # m, any body coordinate: a 20 s episode covers ~100 m at 5 m/s
     # --- reset ---
     glide_reset_fraction: float = 0.5
+    # Start each episode on a random one of the scene's start pads (its custom numeric
+    # "spawn_pads", x y z per pad: the rough scene), the keyframe shifted by the pad's x, y, z;
+    # a scene without pads, or False: at the origin (envs/terrain.py)
+    spawn_pads: bool = True
 
     def __post_init__(self):
         check(self.scene in SCENES, f"unknown scene {self.scene!r}; choose one of {', '.join(SCENES)}")

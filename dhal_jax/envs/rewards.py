@@ -28,7 +28,7 @@ contact with the ground", Sec. V-B) - the push-phase mirror of contact_num's all
 and ``push/feet_distance`` (``env.rewards.push_feet_distance``, weight 0), the push-phase
 mirror of glide/feet_distance: exp(-3 sum_{FR, RR} ||(d_y, d_z)||), where d_y is the foot's
 deck-frame lateral offset from its spot beside the deck (its marker + ``PUSH_FOOT_LATERAL``,
-where the push keyframe puts it) and d_z its height above flat ground. It leaves the stroke
+where the push keyframe puts it) and d_z its height above the ground under it. It leaves the stroke
 direction (deck x) free and gives a dense pull towards the stance that the sparse contact
 terms pay for only once it is reached. ``push/joint_pos`` (``env.rewards.push_joint_pos``,
 weight 0) is the push-phase mirror of glide/joint_pos: exp(-sum (q - q_default)^2) over all 12
@@ -127,16 +127,18 @@ def pushing_feet_on_ground(contacts):
     return jnp.sum(_pushing_feet_down(contacts))
 
 
-def push_feet_distance(sim):
+def push_feet_distance(sim, ground_height=0.0):
     """exp(-3 sum over FR, RR of the distance to the ground spot beside the deck, in the
-    deck's y-z plane (module docstring); 1 in the push keyframe's stance."""
+    deck's y-z plane (module docstring); 1 in the push keyframe's stance. ``ground_height``:
+    the ground z under the feet (scalar or (4,), robot.LEGS order; 0 on the flat scene)."""
     idx = jnp.asarray(PUSH_FEET_IDX)
+    ground = jnp.asarray(ground_height)
     d_y = marker_offsets(sim)[idx, 1] - robot.PUSH_FOOT_LATERAL
-    d_z = sim.feet_pos[idx, 2] - robot.FOOT_RADIUS
+    d_z = sim.feet_pos[idx, 2] - (ground[idx] if ground.ndim else ground) - robot.FOOT_RADIUS
     return jnp.exp(-FEET_DISTANCE_SCALE * jnp.sum(jnp.sqrt(d_y ** 2 + d_z ** 2)))
 
 
-def push_expressions(sim, command, contacts):
+def push_expressions(sim, command, contacts, ground_height=0.0):
     """Unweighted push-critic expressions (Table II, plus the optional terms above)."""
     v_body = quat_rotate_inverse(sim.base_quat, sim.base_linvel)
     gravity = projected_gravity(sim.base_quat)
@@ -144,7 +146,7 @@ def push_expressions(sim, command, contacts):
     return {
         "push/feet_ground": pushing_feet_on_ground(contacts),
         "push/stance": jnp.min(_pushing_feet_down(contacts)),
-        "push/feet_distance": push_feet_distance(sim),
+        "push/feet_distance": push_feet_distance(sim, ground_height),
         "push/lin_vel": jnp.exp(-((command[0] - v_body[0]) ** 2) / LIN_VEL_SIGMA),
         "push/ang_vel": jnp.exp(-((command[2] - sim.base_angvel[2]) ** 2) / YAW_SIGMA),
         "push/hip_pos": jnp.exp(-_hip_error(sim.q, push_pose)),
@@ -173,17 +175,19 @@ def sim2real_expressions(sim, prev_sim, action, last_action, contacts, cfg, dt):
     }
 
 
-def compute_rewards(sim, prev_sim, action, last_action, contacts, phase, command, cfg, weights, dt):
+def compute_rewards(sim, prev_sim, action, last_action, contacts, phase, command, cfg, weights, dt,
+                    ground_height=0.0):
     """(groups, terms): group totals and every weighted term (see module docstring).
 
     ``phase`` is the ``PhaseState`` after this step (its glide/push indicators weight the
-    glide/push groups); ``prev_sim`` is the previous control step's SimFrame.
+    glide/push groups); ``prev_sim`` is the previous control step's SimFrame;
+    ``ground_height`` the ground z under the feet (``SkateboardEnv.ground_height``).
     """
     if not isinstance(phase, PhaseState):
         raise TypeError(f"compute_rewards: phase must be a PhaseState (its indicators), got {type(phase).__name__}")
     expressions = {
         **glide_expressions(sim, contacts),
-        **push_expressions(sim, command, contacts),
+        **push_expressions(sim, command, contacts, ground_height),
         **sim2real_expressions(sim, prev_sim, action, last_action, contacts, cfg, dt),
     }
     indicator = {"glide": phase.glide, "push": phase.push, "sim2real": 1.0}

@@ -26,7 +26,11 @@ bootstraps with ``info["terminal_critic"]``). Ended envs restart from a fresh ``
 Reset: with probability ``glide_reset_fraction`` the ``glide`` keyframe (all feet on the
 deck, deck level), else the ``push`` keyframe; the push start begins its cycle clock at
 T/4 (phase 1, the push half of the cycle). ``start`` (the trainer's first reset of a batch)
-enters that first episode at a random step.
+enters that first episode at a random step. On a scene with start pads (``terrain.spawn_pads``,
+the rough scene) and ``spawn_pads`` on, each reset also picks one of the pads at random and
+the robot and board start on it: the keyframe shifted by the pad's x, y and z, heading +x as
+everywhere. The ground height of the critic's feet heights and of push/feet_distance is the
+floor's height field under each foot where the scene has one (``terrain.HeightField``), else 0.
 """
 
 import jax
@@ -45,6 +49,7 @@ from dhal_jax.envs.phase import phase_init, phase_step, phase_value
 from dhal_jax.envs.randomization import rolling_friction_force, sample_dr
 from dhal_jax.envs.rewards import GROUPS, TERM_WEIGHTS, compute_rewards
 from dhal_jax.envs.sim import SceneIndex, body_linvel, load_scene, read_frame
+from dhal_jax.envs.terrain import HeightField, spawn_pads
 from dhal_jax.envs.termination import CAUSES, any_failure, termination_causes
 from dhal_jax.envs.types import ObsSpec, State
 
@@ -52,15 +57,23 @@ from dhal_jax.envs.types import ObsSpec, State
 RESET_KEYS = ("glide", "push")
 
 
-def keyframe_data(mj_model: mujoco.MjModel, name: str) -> mujoco.MjData:
-    """C MuJoCo data at keyframe ``name``, forwarded (positions, contacts, forces)."""
+def keyframe_data(mj_model: mujoco.MjModel, name: str, offset=None) -> mujoco.MjData:
+    """C MuJoCo data at keyframe ``name``, its root moved by ``offset`` (x, y, z) if given,
+    forwarded (positions, contacts, forces)."""
     key = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_KEY, name)
     if key < 0:
         raise ValueError(f"scene model has no keyframe {name!r}")
     data = mujoco.MjData(mj_model)
     mujoco.mj_resetDataKeyframe(mj_model, data, key)
+    if offset is not None:
+        root = mj_model.jnt_qposadr[mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, "root")]
+        data.qpos[root:root + 3] += offset
     mujoco.mj_forward(mj_model, data)
     return data
+
+
+def _stack(trees):
+    return jax.tree.map(lambda *x: jnp.stack(x), *trees)
 
 
 def _select(flag, a, b):
@@ -84,8 +97,15 @@ class SkateboardEnv:
         self.obs_spec = ObsSpec(history=config.history_len, frame=FRAME_SIZE, critic=CRITIC_SIZE,
                                 dynamics=CLEAN_FRAME_SIZE, contacts=len(robot.FREE_FEET),
                                 action=robot.NUM_JOINTS)
-        poses = [mjx.put_data(self.mj_model, keyframe_data(self.mj_model, k)) for k in RESET_KEYS]
-        self._poses = jax.tree.map(lambda *x: jnp.stack(x), *poses)
+        # start pads (P, 3) or None; the reset poses are (2, ...) without pads, else (P, 2, ...)
+        self.pads = spawn_pads(self.mj_model) if config.spawn_pads else None
+        self.terrain = HeightField.of_floor(self.mj_model)
+
+        def poses(offset=None):
+            return _stack([mjx.put_data(self.mj_model, keyframe_data(self.mj_model, k, offset))
+                           for k in RESET_KEYS])
+
+        self._poses = poses() if self.pads is None else _stack([poses(p) for p in self.pads])
         self._push_steps = max(1, int(round(config.push_interval_s / config.control_dt)))
         self._cmd_steps = max(1, int(round(config.cmd_resample_s / config.control_dt)))
 
@@ -139,13 +159,17 @@ class SkateboardEnv:
         return d.replace(qvel=d.qvel.at[v:v + 2].add(jnp.where(now, kick, 0.0)))
 
     # --- observations ---
+    def ground_height(self, sim):
+        """Ground z under each foot (4,), or 0.0 where the floor is no height field."""
+        return 0.0 if self.terrain is None else self.terrain.height(sim.feet_pos[:, :2])
+
     def _observe(self, sim, command, last_action, phase, contacts, dr, key, history=None):
         """(actor history, critic, dynamics target) of a SimFrame."""
         cfg = self.config
         pv = phase_value(phase, command, cfg)
         frame = actor_frame(sim, command, last_action, pv, key, cfg)
         actor = fill_history(frame, cfg.history_len) if history is None else push_history(history, frame)
-        critic = critic_obs(sim, command, last_action, pv, contacts, dr, phase)
+        critic = critic_obs(sim, command, last_action, pv, contacts, dr, phase, self.ground_height(sim))
         dynamics = jnp.concatenate([clean_frame(sim, pv), contacts.free_feet])
         return actor, critic, dynamics
 
@@ -173,7 +197,11 @@ class SkateboardEnv:
         cfg = self.config
         k_pose, k_cmd, k_dr, k_obs, k_next = jax.random.split(key, 5)
         glide = jax.random.uniform(k_pose) < cfg.glide_reset_fraction
-        d = jax.tree.map(lambda x: jnp.where(glide, x[0], x[1]), self._poses)
+        if self.pads is None:
+            d = jax.tree.map(lambda x: jnp.where(glide, x[0], x[1]), self._poses)
+        else:
+            pad = jax.random.randint(jax.random.fold_in(k_pose, 1), (), 0, len(self.pads))
+            d = jax.tree.map(lambda x: jnp.where(glide, x[pad, 0], x[pad, 1]), self._poses)
         target = jnp.where(glide, jnp.asarray(robot.GLIDE_POSE), jnp.asarray(robot.DEFAULT_POSE))
         command = sample_command(k_cmd, cfg)
         period = jnp.float32(cfg.cycle_period_s)
@@ -217,7 +245,8 @@ class SkateboardEnv:
         contacts = detect_contacts(sim, info["contacts"], cfg)
         phase = phase_step(info["phase"], command, cfg.control_dt, cfg)
         reward, terms = compute_rewards(sim, info["sim"], action, info["last_action"], contacts,
-                                        phase, command, cfg, cfg.rewards, cfg.control_dt)
+                                        phase, command, cfg, cfg.rewards, cfg.control_dt,
+                                        self.ground_height(sim))
         # a blown-up step earns nothing (its frame is the reset keyframe's, not the robot's)
         reward = {g: jnp.where(bad, 0.0, r) for g, r in reward.items()}
         causes = {c: v & ~bad for c, v in termination_causes(sim, cfg).items()}
