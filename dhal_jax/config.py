@@ -2,7 +2,8 @@
 
 ``key=value`` overrides address ``TrainConfig`` fields; dotted keys reach the nested env and
 learner configs (``env.scene=slope``, ``learner.num_modes=3``). ``PRESETS`` hold the paper's
-setting (Sec. IV, appendix table), the recipe, a CPU smoke run and the toy hybrid system.
+setting (Sec. IV, appendix table), the recipe (also on the rough scene), a CPU smoke run and the
+toy hybrid system.
 ``config_json`` writes a resolved config, ``config_from_dict`` reads one back; ``core_dict``
 is what a resumed run must match (all but ``RESUMABLE``).
 """
@@ -60,21 +61,25 @@ class TrainConfig:
         return self.num_envs * self.num_steps
 
 
+# The recipe (docs/training.md): the paper's method with the named departures that make
+# one from-scratch run ride - the four push-stance terms (Sec. III-C asks for the stance,
+# the paper's table has no term for it), the automaton's mode-balance term, a wide batch
+# of the same 98,304 steps per iteration, bfloat16 networks, 4 line-search iterations.
+_RECIPE = dict(env_name="skateboard", num_envs=8192, num_steps=12, iterations=2500,
+               chunk=10, checkpoint_every=50,
+               env={"solver_ls_iterations": 4,
+                    "rewards": {"push_feet_ground": 1.0, "push_stance": 1.0,
+                                "push_feet_distance": 1.8, "push_joint_pos": 1.2}},
+               learner={"mode_balance_coef": 0.1, "compute_dtype": "bfloat16"})
+
 #: Presets: TrainConfig fields plus ``env`` / ``learner`` override dicts.
 PRESETS = {
     # Paper Sec. IV / appendix: 4096 envs x 24 steps, the paper's learner settings.
     "paper": dict(env_name="skateboard", num_envs=4096, num_steps=24, iterations=5000,
                   chunk=10, checkpoint_every=50, env={}, learner={}),
-    # The recipe (docs/training.md): the paper's method with the named departures that make
-    # one from-scratch run ride - the four push-stance terms (Sec. III-C asks for the stance,
-    # the paper's table has no term for it), the automaton's mode-balance term, a wide batch
-    # of the same 98,304 steps per iteration, bfloat16 networks, 4 line-search iterations.
-    "recipe": dict(env_name="skateboard", num_envs=8192, num_steps=12, iterations=2500,
-                   chunk=10, checkpoint_every=50,
-                   env={"solver_ls_iterations": 4,
-                        "rewards": {"push_feet_ground": 1.0, "push_stance": 1.0,
-                                    "push_feet_distance": 1.8, "push_joint_pos": 1.2}},
-                   learner={"mode_balance_coef": 0.1, "compute_dtype": "bfloat16"}),
+    "recipe": _RECIPE,
+    # rough-ground robustness for the slope, step and uneven scenarios; the paper trained on flat ground
+    "recipe_rough": dict(_RECIPE, env={**_RECIPE["env"], "scene": "rough"}),
     # Runs the real MJX world end to end on a 2-core CPU in a few minutes.
     "smoke": dict(env_name="skateboard", num_envs=8, num_steps=24, iterations=6, chunk=2,
                   checkpoint_every=4, env={}, learner={"num_minibatches": 2, "num_epochs": 2}),

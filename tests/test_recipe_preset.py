@@ -1,6 +1,7 @@
 """The recipe preset: train's default, the paper's method with its named departures, and a
 few iterations of it at tiny size."""
 
+import dataclasses
 import json
 
 from dhal_jax import train
@@ -36,3 +37,10 @@ def test_the_recipe_trains_at_tiny_size(tmp_path):
     assert [r["iteration"] for r in records] == [0, 1]
     assert all(r["reward/total"] == r["reward/total"] for r in records)          # finite, not NaN
     assert json.loads((run / "config.json").read_text())["preset"] == "recipe"
+
+
+def test_recipe_rough_is_the_recipe_on_the_rough_scene():
+    recipe, rough = build_config("recipe"), build_config("recipe_rough")
+    assert rough.env.scene == "rough" and recipe.env.scene == "flat"
+    assert rough.env == dataclasses.replace(recipe.env, scene="rough")
+    assert dataclasses.replace(rough, preset="recipe", env=recipe.env) == recipe
