@@ -64,8 +64,8 @@ def deployed_policy(params, learner_config):
     from dhal_jax.models.networks import DHALNetwork
 
     if learner_config.actor_input != "dhal":
-        raise ValueError(f"only the DHAL actor can be exported (actor_input="
-                         f"{learner_config.actor_input!r} reads privileged observations)")
+        raise ValueError(f"only the DHAL actor can be exported (this policy has actor_input="
+                         f"{learner_config.actor_input!r})")
     # float32 graph; the matmul encoder convolution (same parameters as nn.Conv) converts exactly
     cfg = dataclasses.replace(learner_config, compute_dtype="float32", encoder_conv="matmul")
     net = DHALNetwork(params.obs_spec, cfg)

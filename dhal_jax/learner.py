@@ -7,14 +7,23 @@ API (docs/architecture.md, "Learner interface"):
     ls, metrics = training.update.update(ls, batch, key, cfg, axis_name=None)
 
 The networks (Fig. 3: automaton, beta-VAEs, actor, critics) are ``models.networks.DHALNetwork``;
-``apply_network`` runs one of its methods on ``Params``. The two optimisers of the update
-(appendix C) are built here, ``ppo_tx`` over ``PPO_GROUPS`` and ``dynamics_tx`` over
-``DYNAMICS_GROUPS``, so that ``init_learner`` returns their states with the parameters.
+``apply_network`` runs one of its methods on ``Params``. The optimisers of the update
+(appendix C) are built here, ``ppo_tx`` over ``ppo_groups(cfg)`` and ``dynamics_tx`` over
+``dynamics_groups(cfg)`` (and over ``CURIOSITY_GROUPS`` with curiosity), so that
+``init_learner`` returns their states with the parameters.
 
 Single-critic variants (Fig. 5): ``critic="single"`` learns one value of the plain sum of the
 three reward groups (wo-transfer), ``"single_transfer"`` of 0.35 glide + 0.4 push + 0.25
 sim2real (appendix "Single-Critic Reward" table). ``values`` then returns that value in
 column 0 and zeros in columns 1-2, so the rollout's (T, N, 3) shapes stay the same.
+
+Sec. V-C baselines, both with proprioception only and the project's multi critics (the
+paper names no other critic setting for them): ``actor_input="dreamwaq"`` (DreamWaQ, ref.
+10161144: no automaton; the ``estimator``, trained by the dynamics optimiser, feeds the
+actor v_hat and z) and ``actor_input="history"`` (PPO-curiosity: the actor reads the
+history) with ``curiosity_coef > 0`` (RND curiosity reward, ``models.curiosity``; its
+running novelty moments are ``LearnerState.curiosity``). Without an automaton
+``num_modes`` is not used: there is one mode.
 """
 
 import dataclasses
@@ -28,21 +37,23 @@ from flax import struct
 from dhal_jax.config_utils import check, replace_checked
 from dhal_jax.envs.rewards import GROUPS as REWARD_GROUPS
 from dhal_jax.envs.types import ObsSpec
-from dhal_jax.models.automaton import greedy_mode, sample_mode, select_mode
+from dhal_jax.models.automaton import greedy_mode, sample_mode
+from dhal_jax.models.curiosity import RewardMoments, init_moments
 from dhal_jax.models.networks import DHALNetwork
 from dhal_jax.models.vae import conv_output_length
 
 POLICIES = ("beta", "gaussian")
 CRITICS = ("multi", "single", "single_transfer")
-ACTOR_INPUTS = ("dhal", "privileged")
+ACTOR_INPUTS = ("dhal", "privileged", "dreamwaq", "history")
+#: Actor inputs whose learner has the automaton and the per-mode beta-VAEs.
+AUTOMATON_INPUTS = ("dhal", "privileged")
 LR_SCHEDULES = ("adaptive", "fixed")
 #: Compute dtypes of the networks (``compute_dtype``): float32, or bfloat16 mixed precision.
 COMPUTE_DTYPES = ("float32", "bfloat16")
 #: Encoder convolutions (``encoder_conv``): one matmul over stacked windows, or flax's nn.Conv.
 ENCODER_CONVS = ("matmul", "xla")
-#: Parameter groups each optimiser updates (top-level keys of the network params).
-PPO_GROUPS = ("actor", "critics", "encoders")
-DYNAMICS_GROUPS = ("selector", "encoders", "decoders")
+#: Parameter groups of the curiosity optimiser (the RND target stays as initialised).
+CURIOSITY_GROUPS = ("rnd_predictor",)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,7 +82,12 @@ class LearnerConfig:
     action_bound: float = 3.0               # h: actions in [-h, h]
     init_log_std: float = 0.0               # Gaussian only
     critic: str = "multi"                   # "single" (wo-transfer), "single_transfer"
-    actor_input: str = "dhal"               # "privileged": PPO-oracle-beta
+    actor_input: str = "dhal"               # "privileged": PPO-oracle-beta; "dreamwaq"; "history"
+    # --- baselines (Sec. V-C): DreamWaQ's estimator, PPO-curiosity's RND ---
+    estimator_hidden: tuple = (128, 64)     # CENet encoder; decoder_hidden, latent_dim, vae_beta shared
+    curiosity_coef: float = 0.0             # > 0: RND reward x coef added to the sim2real group
+    curiosity_hidden: tuple = (256, 128)    # RND target and predictor MLPs
+    curiosity_features: int = 64            # RND output size
     # --- PPO (appendix A, table) ---
     gamma: float = 0.99
     lam: float = 0.9
@@ -100,8 +116,8 @@ class LearnerConfig:
         check(self.latent_dim >= 1, f"latent_dim must be >= 1, got {self.latent_dim}")
         check(len(self.encoder_channels) == len(self.encoder_kernels) == len(self.encoder_strides),
               "encoder_channels, encoder_kernels and encoder_strides must have the same length")
-        for name in ("selector_hidden", "decoder_hidden", "actor_hidden", "critic_hidden",
-                     "encoder_channels", "encoder_kernels", "encoder_strides"):
+        for name in ("selector_hidden", "decoder_hidden", "actor_hidden", "critic_hidden", "estimator_hidden",
+                     "curiosity_hidden", "encoder_channels", "encoder_kernels", "encoder_strides"):
             check(all(int(v) >= 1 for v in getattr(self, name)), f"{name} entries must be >= 1")
         check(self.mode_balance_coef >= 0, f"mode_balance_coef must be >= 0, got {self.mode_balance_coef}")
         check(self.vae_beta >= 0, f"vae_beta must be >= 0, got {self.vae_beta}")
@@ -112,6 +128,8 @@ class LearnerConfig:
         check(self.critic in CRITICS, f"unknown critic {self.critic!r}; choose one of {', '.join(CRITICS)}")
         check(self.actor_input in ACTOR_INPUTS,
               f"unknown actor_input {self.actor_input!r}; choose one of {', '.join(ACTOR_INPUTS)}")
+        check(self.curiosity_coef >= 0, f"curiosity_coef must be >= 0, got {self.curiosity_coef}")
+        check(self.curiosity_features >= 1, f"curiosity_features must be >= 1, got {self.curiosity_features}")
         check(0 < self.gamma <= 1, f"gamma must be in (0, 1], got {self.gamma}")
         check(0 <= self.lam <= 1, f"lam must be in [0, 1], got {self.lam}")
         check(len(self.advantage_weights) == len(REWARD_GROUPS),
@@ -132,6 +150,10 @@ class LearnerConfig:
               f"unknown encoder_conv {self.encoder_conv!r}; choose one of {', '.join(ENCODER_CONVS)}")
 
     @property
+    def has_automaton(self) -> bool:
+        return self.actor_input in AUTOMATON_INPUTS
+
+    @property
     def num_critics(self) -> int:
         return len(REWARD_GROUPS) if self.critic == "multi" else 1
 
@@ -143,7 +165,7 @@ class LearnerConfig:
 #: Small networks for CPU tests and smoke runs (same structure as the paper's).
 SMALL_NETWORKS = dict(selector_hidden=(16,), encoder_frame_features=8, encoder_channels=(4, 4),
                       encoder_hidden=16, latent_dim=4, decoder_hidden=(16,), actor_hidden=(32,),
-                      critic_hidden=(32,))
+                      critic_hidden=(32,), estimator_hidden=(16,), curiosity_hidden=(16,), curiosity_features=8)
 
 
 def small_config(**overrides) -> LearnerConfig:
@@ -162,9 +184,10 @@ class Params:
 @struct.dataclass
 class LearnerState:
     params: Params
-    opt_state: dict          # {"ppo": ..., "dynamics": ...}
+    opt_state: dict          # {"ppo": ..., "dynamics": ..., "curiosity": ...} (those in use)
     lr: jax.Array            # adaptive PPO learning rate (scalar)
     step: jax.Array          # number of updates done (int32)
+    curiosity: Optional[RewardMoments] = None   # running novelty moments (curiosity_coef > 0)
 
 
 def network(params: Params, cfg: LearnerConfig) -> DHALNetwork:
@@ -194,31 +217,49 @@ def param_groups(tree: dict, names) -> dict:
     return {k: tree[k] for k in names}
 
 
+def ppo_groups(cfg: LearnerConfig) -> tuple:
+    """Parameter groups the PPO loss trains (top-level keys of the network params)."""
+    return ("actor", "critics", "encoders") if cfg.has_automaton else ("actor", "critics")
+
+
+def dynamics_groups(cfg: LearnerConfig) -> tuple:
+    """Parameter groups the dynamics loss trains: the automaton and its VAEs, DreamWaQ's
+    estimator, or none (history actor)."""
+    if cfg.has_automaton:
+        return ("selector", "encoders", "decoders")
+    return ("estimator",) if cfg.actor_input == "dreamwaq" else ()
+
+
 def check_obs_spec(obs_spec: ObsSpec, cfg: LearnerConfig) -> None:
     """Raise ValueError when the env's sizes do not fit the learner."""
     length = conv_output_length(obs_spec.history, cfg.encoder_kernels, cfg.encoder_strides)
-    if length < 1:
+    if cfg.has_automaton and length < 1:
         raise ValueError(f"history {obs_spec.history} is too short for encoder kernels "
                          f"{cfg.encoder_kernels} / strides {cfg.encoder_strides}")
     if obs_spec.critic < 1:
         raise ValueError(f"obs_spec.critic must be >= 1, got {obs_spec.critic}")
     if obs_spec.action < 1 or obs_spec.frame < 1 or obs_spec.dynamics < 1:
         raise ValueError(f"obs_spec sizes must be >= 1, got {obs_spec}")
+    velocity = (obs_spec.velocity_start, obs_spec.velocity_start + obs_spec.velocity_size)
+    if cfg.actor_input == "dreamwaq" and not (0 <= velocity[0] < velocity[1] <= obs_spec.critic):
+        raise ValueError(f"DreamWaQ's velocity target critic[{velocity[0]}:{velocity[1]}] is not in "
+                         f"the critic observation of size {obs_spec.critic}")
 
 
 def init_learner(key: jax.Array, obs_spec: ObsSpec, cfg: LearnerConfig) -> LearnerState:
-    """Initialise networks and both optimisers for an env with ``obs_spec``."""
+    """Initialise networks and the optimisers in use for an env with ``obs_spec``."""
     check_obs_spec(obs_spec, cfg)
     history = jnp.zeros((1, obs_spec.history, obs_spec.frame), jnp.float32)
     critic = jnp.zeros((1, obs_spec.critic), jnp.float32)
     variables = DHALNetwork(obs_spec, cfg).init(key, history, critic)
     params = Params(network=variables["params"], obs_spec=obs_spec)
-    opt_state = {
-        "ppo": ppo_tx(cfg).init(param_groups(params.network, PPO_GROUPS)),
-        "dynamics": dynamics_tx(cfg).init(param_groups(params.network, DYNAMICS_GROUPS)),
-    }
+    opt_state = {"ppo": ppo_tx(cfg).init(param_groups(params.network, ppo_groups(cfg)))}
+    if dynamics_groups(cfg):
+        opt_state["dynamics"] = dynamics_tx(cfg).init(param_groups(params.network, dynamics_groups(cfg)))
+    if cfg.curiosity_coef:
+        opt_state["curiosity"] = dynamics_tx(cfg).init(param_groups(params.network, CURIOSITY_GROUPS))
     return LearnerState(params, opt_state, jnp.asarray(cfg.learning_rate, jnp.float32),
-                        jnp.zeros((), jnp.int32))
+                        jnp.zeros((), jnp.int32), init_moments() if cfg.curiosity_coef else None)
 
 
 def _pad_values(v: jax.Array) -> jax.Array:
@@ -239,6 +280,8 @@ def act(params: Params, obs: dict, key: jax.Array, cfg: LearnerConfig, determini
     and the distribution's mean (Beta mean; Gaussian mean, clipped).
     Returns (action in [-h, h], info) with info: log_prob, values (..., 3), mode (int),
     mode_probs (..., K), latent (..., latent_dim), raw_action (what PPO's log-prob is of).
+    Without an automaton: mode 0, mode_probs (..., 1) of 1; latent DreamWaQ's [v_hat, mu]
+    (..., velocity_size + latent_dim), none (..., 0) for the history actor.
     """
     history, critic = obs["actor"], obs["critic"]
     mode_key, action_key = jax.random.split(key)
@@ -259,14 +302,13 @@ def act(params: Params, obs: dict, key: jax.Array, cfg: LearnerConfig, determini
 
 
 def predict_dynamics(params: Params, history: jax.Array, cfg: LearnerConfig):
-    """Deterministic dynamics prediction (Fig. 4): argmax mode, VAE mean latent.
+    """Deterministic dynamics prediction (Fig. 4): argmax mode, VAE mean latent
+    (``DHALNetwork.predicted_dynamics``: NaN where the learner has no such model).
 
     Returns (next clean frame (..., dynamics), contact probabilities (..., contacts), mode (...)).
     """
     logits = apply_network(params, cfg, "mode_logits", history)
     onehot = greedy_mode(logits)
-    mu, _ = apply_network(params, cfg, "encode", history)
-    frame_k, contact_k = apply_network(params, cfg, "decode", mu)
-    frame, contact = select_mode(onehot, frame_k), select_mode(onehot, contact_k)
+    frame, contact = apply_network(params, cfg, "predicted_dynamics", history, onehot)
     return frame, jax.nn.sigmoid(contact), jnp.argmax(logits, axis=-1).astype(jnp.int32)
 

@@ -8,7 +8,8 @@ from state ``t`` to ``t + 1``:
 
 - decision at state t: ``command``, ``mode``, ``mode_probs``, ``latent``, ``action``,
   ``predicted_dynamics`` (the selected mode's decoder on its encoder mean: next clean frame
-  33 + free-foot contact probabilities 3, paper Eqs. 6-7), ``hidden`` (actor's last hidden
+  33 + free-foot contact probabilities 3, paper Eqs. 6-7; NaN where a baseline has no such
+  prediction, ``DHALNetwork.predicted_dynamics``), ``hidden`` (actor's last hidden
   layer, the t-SNE input of Fig. 10); with ``record_history``, also ``history`` (the actor's
   observation window, (history, frame) per step: the automaton's input);
 - outcome, state t + 1: ``actual_dynamics`` (``obs["dynamics"]``, before any auto-reset),
@@ -49,7 +50,6 @@ from dhal_jax.envs.batching import vmap_envs
 from dhal_jax.envs.math import quat_rotate_inverse
 from dhal_jax.envs.rewards import TERM_WEIGHTS
 from dhal_jax.envs.termination import CAUSES
-from dhal_jax.models.automaton import select_mode
 from dhal_jax.models.networks import DHALNetwork
 
 
@@ -87,10 +87,8 @@ def policy_extras(params, cfg, obs, mode) -> dict:
     variables = {"params": params.network}
     history = obs["actor"]
     onehot = jax.nn.one_hot(mode, cfg.num_modes)
-    mu, _ = net.apply(variables, history, method=DHALNetwork.encode)
-    frame_k, contact_k = net.apply(variables, mu, method=DHALNetwork.decode)
-    predicted = jnp.concatenate([select_mode(onehot, frame_k),
-                                 jax.nn.sigmoid(select_mode(onehot, contact_k))], axis=-1)
+    frame, contact = net.apply(variables, history, onehot, method=DHALNetwork.predicted_dynamics)
+    predicted = jnp.concatenate([frame, jax.nn.sigmoid(contact)], axis=-1)
     _, state = net.apply(variables, history, obs["critic"], onehot, method=DHALNetwork.policy,
                          capture_intermediates=True, mutable=["intermediates"])
     last = f"Dense_{len(cfg.actor_hidden) - 1}"

@@ -43,7 +43,7 @@ from dhal_jax.envs import robot
 from dhal_jax.envs.commands import sample_command
 from dhal_jax.envs.config import EnvConfig
 from dhal_jax.envs.contacts import contacts_init, detect_contacts
-from dhal_jax.envs.observations import (CLEAN_FRAME_SIZE, CRITIC_SIZE, FRAME_SIZE, actor_frame,
+from dhal_jax.envs.observations import (CLEAN_FRAME_SIZE, CRITIC_SIZE, CRITIC_SLICES, FRAME_SIZE, actor_frame,
                                         clean_frame, critic_obs, fill_history, push_history)
 from dhal_jax.envs.phase import phase_init, phase_step, phase_value
 from dhal_jax.envs.randomization import rolling_friction_force, sample_dr
@@ -94,9 +94,11 @@ class SkateboardEnv:
         self.mj_model = load_scene(config)
         self.model = mjx.put_model(self.mj_model)
         self.idx = SceneIndex.build(self.mj_model)
+        linvel = CRITIC_SLICES["base_linvel"]
         self.obs_spec = ObsSpec(history=config.history_len, frame=FRAME_SIZE, critic=CRITIC_SIZE,
                                 dynamics=CLEAN_FRAME_SIZE, contacts=len(robot.FREE_FEET),
-                                action=robot.NUM_JOINTS)
+                                action=robot.NUM_JOINTS, velocity_start=linvel.start,
+                                velocity_size=linvel.stop - linvel.start)
         # start pads (P, 3) or None; the reset poses are (2, ...) without pads, else (P, 2, ...)
         self.pads = spawn_pads(self.mj_model) if config.spawn_pads else None
         self.terrain = HeightField.of_floor(self.mj_model)

@@ -15,7 +15,8 @@ Each term is weighted and multiplied by ``dt``; group totals are clipped at >= 0
 ``clip_group_rewards`` (as the skateboard world). Episodes end on a timeout
 (``episode_steps``, truncation) or when the speed exceeds ``max_speed`` (failure), and reset
 automatically. Sizes (``ObsSpec``): actor frame = v, command, sin/cos phase, last action;
-dynamics = clean v, sin/cos phase + the contact flag; critic = privileged state.
+dynamics = clean v, sin/cos phase + the contact flag; critic = privileged state (the
+clean v first).
 
 ``nan_reward_after_steps`` poisons the glide reward with NaN once an env has taken that many
 steps in total (a test hook for the trainer's NaN stop; -1 disables it). A non-finite speed
@@ -90,7 +91,8 @@ class ToyHybridEnv:
     def __init__(self, config: ToyConfig = ToyConfig()):
         self.config = config
         self.obs_spec = ObsSpec(history=config.history_len, frame=4 + config.action_size,
-                                critic=8, dynamics=3, contacts=1, action=config.action_size)
+                                critic=8, dynamics=3, contacts=1, action=config.action_size,
+                                velocity_start=0, velocity_size=1)
 
     # --- pure helpers ---
     def _phase(self, p: ToyPhys):

@@ -22,6 +22,8 @@ class ObsSpec:
     dynamics: size of the automaton's clean next-frame target (33 for the skateboard).
     contacts: number of contact targets (3 free feet for the skateboard).
     action: action size.
+    velocity_start, velocity_size: ``critic[start:start + size]`` is the base linear velocity
+    (the target of DreamWaQ's velocity estimate); the defaults are the skateboard's.
     """
 
     history: int = struct.field(pytree_node=False, default=20)
@@ -30,6 +32,8 @@ class ObsSpec:
     dynamics: int = struct.field(pytree_node=False, default=33)
     contacts: int = struct.field(pytree_node=False, default=3)
     action: int = struct.field(pytree_node=False, default=12)
+    velocity_start: int = struct.field(pytree_node=False, default=48)
+    velocity_size: int = struct.field(pytree_node=False, default=3)
 
 
 @struct.dataclass

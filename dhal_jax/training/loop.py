@@ -11,7 +11,9 @@ iteration; those steps carry no weight in the update), ``termination/<cause>``
 (episodes failed by ``trunk_tilt``, ``board_tilt`` or ``yaw_diff`` in the iteration; one
 failure can have several causes), ``learner/<name>`` (from ``training.update.update``:
 ``policy_loss``, ``value_loss/<critic>``, ``entropy``, ``approx_kl``, ``clip_fraction``,
-``lr``, ``dynamics/{mse,bce,kl}``, ``mode_entropy``, ``mode_usage/<k>``), ``episode/count``
+``lr``, ``dynamics/{mse,bce,kl}``, ``mode_entropy``, ``mode_usage/<k>``; DreamWaQ:
+``estimator/{velocity_mse,recon_mse,kl}`` instead; with curiosity also
+``curiosity/{novelty,reward,predictor_loss}``), ``episode/count``
 and, when episodes ended in the iteration, ``episode/return_<group>``, ``episode/return`` and
 ``episode/length`` (means over those episodes). Each env enters its first episode at a
 random step (``env.start``, as the reference's ``init_at_random_ep_len``), so that episode's

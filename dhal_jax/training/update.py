@@ -13,6 +13,14 @@ Both gradients are taken at the same parameters in every minibatch, each clipped
 ``max_grad_norm``, and the encoders receive the sum of both updates. The actor reads the
 mode one-hot under stop_gradient, so the PPO loss never reaches the selector.
 
+Baselines (Sec. V-C, ``learner`` module docstring): for DreamWaQ the dynamics optimiser
+trains the estimator on its own loss (``estimator_loss``; the actor reads the estimate
+detached, so PPO trains actor and critics only); the history actor has no dynamics loss.
+With ``curiosity_coef > 0`` the rollout's rewards of ``models.curiosity.CURIOSITY_GROUP``
+get coef x the normalised RND novelty of each next clean frame before the GAE
+(``add_curiosity``; the rollout's reward metrics stay the env's), and a third Adam at
+``dynamics_lr`` trains the RND predictor on the same minibatches (``curiosity_loss``).
+
 Physics faults: a step whose physics faulted (``Transition.weight`` 0) is in no loss. Every
 mean over samples (surrogate, value losses, entropy, KL, clip fraction, the advantage
 statistics, the dynamics terms, mode usage) is weighted, and the weights are normalised over
@@ -27,9 +35,12 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from dhal_jax.learner import (DYNAMICS_GROUPS, PPO_GROUPS, LearnerConfig, LearnerState, Params, apply_network,
-                              dynamics_tx, param_groups, ppo_tx)
+from dhal_jax.envs.rewards import GROUPS as REWARD_GROUPS
+from dhal_jax.learner import (CURIOSITY_GROUPS, LearnerConfig, LearnerState, Params, apply_network, dynamics_groups,
+                              dynamics_tx, param_groups, ppo_groups, ppo_tx)
+from dhal_jax.models import curiosity
 from dhal_jax.models.automaton import greedy_mode, mode_entropy, sample_mode, select_mode
+from dhal_jax.models.estimator import estimator_terms
 from dhal_jax.models.vae import gaussian_kl, reconstruction_terms, reparameterise
 from dhal_jax.ppo import losses
 from dhal_jax.ppo.gae import gae
@@ -143,6 +154,55 @@ def dynamics_loss(params: Params, history: jax.Array, target: jax.Array, key: ja
     return loss, metrics
 
 
+def estimator_loss(params: Params, history: jax.Array, critic: jax.Array, target: jax.Array, key: jax.Array,
+                   cfg: LearnerConfig, weight: Optional[jax.Array] = None, axis_name: Optional[str] = None):
+    """DreamWaQ's CENet loss (Nahrendra et al. 2023): MSE(v_hat, v) + MSE of the next clean
+    frame decoded from (v_hat, z ~ q) + vae_beta KL, weighted means as in ``dynamics_loss``;
+    v is the base velocity in the critic observation (``ObsSpec.velocity_start``)."""
+    spec = params.obs_spec
+    v_hat, mu, logvar = apply_network(params, cfg, "estimate", history)
+    frame = apply_network(params, cfg, "reconstruct", v_hat, reparameterise(key, mu, logvar))
+    velocity = critic[..., spec.velocity_start:spec.velocity_start + spec.velocity_size]
+    terms = estimator_terms(v_hat, velocity, frame, target[..., :spec.dynamics], mu, logvar)
+    w = None if weight is None else losses.normalise_weights(weight, axis_name)
+    velocity_mse, recon_mse, kl = (losses.weighted_mean(x, w) for x in terms)
+    metrics = {"estimator/velocity_mse": velocity_mse, "estimator/recon_mse": recon_mse, "estimator/kl": kl}
+    return velocity_mse + recon_mse + cfg.vae_beta * kl, metrics
+
+
+def model_loss(params: Params, mb: "Minibatch", key: jax.Array, cfg: LearnerConfig, axis_name: Optional[str]):
+    """The dynamics optimiser's loss: DreamWaQ's ``estimator_loss`` or the automaton's ``dynamics_loss``."""
+    if cfg.actor_input == "dreamwaq":
+        return estimator_loss(params, mb.obs["actor"], mb.obs["critic"], mb.next_dynamics, key, cfg, mb.weight,
+                              axis_name)
+    return dynamics_loss(params, mb.obs["actor"], mb.next_dynamics, key, cfg, mb.weight, axis_name)
+
+
+def curiosity_loss(params: Params, mb: "Minibatch", cfg: LearnerConfig, axis_name: Optional[str] = None):
+    """RND predictor loss: the weighted mean novelty of the minibatch's next clean frames."""
+    frames = mb.next_dynamics[..., :params.obs_spec.dynamics]
+    loss = losses.weighted_mean(apply_network(params, cfg, "novelty", frames),
+                                losses.normalise_weights(mb.weight, axis_name))
+    return loss, {"curiosity/predictor_loss": loss}
+
+
+def add_curiosity(params: Params, moments: curiosity.RewardMoments, batch: "Transition", cfg: LearnerConfig,
+                  axis_name: Optional[str] = None):
+    """``batch`` with curiosity_coef x the RND intrinsic reward of each next clean frame added
+    to the ``CURIOSITY_GROUP`` rewards, the novelty moments updated with this rollout first
+    (weight-0 steps left out), and the means of novelty and added reward."""
+    weight = jnp.ones(batch.done.shape, jnp.float32) if batch.weight is None else batch.weight
+    frames = batch.next_dynamics[..., :params.obs_spec.dynamics]
+    novelty = jnp.where(weight > 0, apply_network(params, cfg, "novelty", frames), 0.0)
+    moments = curiosity.update_moments(moments, novelty, weight, axis_name)
+    bonus = cfg.curiosity_coef * curiosity.intrinsic_reward(novelty, moments)
+    w = losses.normalise_weights(weight, axis_name)
+    metrics = losses.pmean({"curiosity/novelty": losses.weighted_mean(novelty, w),
+                            "curiosity/reward": losses.weighted_mean(bonus, w)}, axis_name)
+    reward = batch.reward.at[..., REWARD_GROUPS.index(curiosity.CURIOSITY_GROUP)].add(bonus)
+    return batch.replace(reward=reward), moments, metrics
+
+
 def mode_imbalance(logits: jax.Array, weight: Optional[jax.Array] = None) -> jax.Array:
     """log K - H(mean p over the batch): 0 when the modes are used equally on average
     (``weight``: normalised per-sample weights of that mean, ``ppo.losses``)."""
@@ -158,28 +218,38 @@ def _apply_updates(network_params: dict, updates: dict) -> dict:
 
 
 def minibatch_step(carry, mb_and_key, cfg: LearnerConfig, axis_name: Optional[str]):
-    """One PPO step and one dynamics step from the same parameters (module docstring)."""
+    """One step of each optimiser in use (PPO, dynamics, curiosity), every gradient taken at
+    the same parameters (module docstring)."""
     params, opt_state, lr = carry
     mb, key = mb_and_key
     with jax.named_scope("ppo_grad"):
-        ppo_grads, ppo_metrics = jax.grad(ppo_loss, has_aux=True)(params, mb, cfg, axis_name)
-    with jax.named_scope("dynamics_grad"):
-        dyn_grads, dyn_metrics = jax.grad(dynamics_loss, has_aux=True)(
-            params, mb.obs["actor"], mb.next_dynamics, key, cfg, mb.weight, axis_name)
-    ppo_grads = losses.pmean(param_groups(ppo_grads.network, PPO_GROUPS), axis_name)
-    dyn_grads = losses.pmean(param_groups(dyn_grads.network, DYNAMICS_GROUPS), axis_name)
-    metrics = losses.pmean({**ppo_metrics, **dyn_metrics}, axis_name)
+        ppo_grads, metrics = jax.grad(ppo_loss, has_aux=True)(params, mb, cfg, axis_name)
+    grads = {"ppo": ppo_grads}
+    if "dynamics" in opt_state:
+        with jax.named_scope("dynamics_grad"):
+            grads["dynamics"], dyn_metrics = jax.grad(model_loss, has_aux=True)(params, mb, key, cfg, axis_name)
+        metrics = {**metrics, **dyn_metrics}
+    if "curiosity" in opt_state:
+        with jax.named_scope("curiosity_grad"):
+            grads["curiosity"], rnd_metrics = jax.grad(curiosity_loss, has_aux=True)(params, mb, cfg, axis_name)
+        metrics = {**metrics, **rnd_metrics}
+    groups = {"ppo": ppo_groups(cfg), "dynamics": dynamics_groups(cfg), "curiosity": CURIOSITY_GROUPS}
+    grads = {k: losses.pmean(param_groups(g.network, groups[k]), axis_name) for k, g in grads.items()}
+    metrics = losses.pmean(metrics, axis_name)
     with jax.named_scope("optimizer"):
         if cfg.lr_schedule == "adaptive":
             lr = losses.adaptive_lr(lr, metrics["approx_kl"], cfg.desired_kl, cfg.lr_factor, cfg.lr_min,
                                     cfg.lr_max)
-        ppo_updates, ppo_state = ppo_tx(cfg).update(ppo_grads, opt_state["ppo"])
-        ppo_updates = jax.tree.map(lambda u: -lr * u, ppo_updates)
-        dyn_updates, dyn_state = dynamics_tx(cfg).update(dyn_grads, opt_state["dynamics"])
-        network_params = _apply_updates(_apply_updates(params.network, ppo_updates), dyn_updates)
+        ppo_updates, ppo_state = ppo_tx(cfg).update(grads["ppo"], opt_state["ppo"])
+        network_params = _apply_updates(params.network, jax.tree.map(lambda u: -lr * u, ppo_updates))
+        new_state = {"ppo": ppo_state}
+        for name in ("dynamics", "curiosity"):
+            if name in grads:
+                updates, new_state[name] = dynamics_tx(cfg).update(grads[name], opt_state[name])
+                network_params = _apply_updates(network_params, updates)
     params = params.replace(network=network_params)
     metrics["lr"] = lr
-    return (params, {"ppo": ppo_state, "dynamics": dyn_state}, lr), metrics
+    return (params, new_state, lr), metrics
 
 
 def _flatten(x: jax.Array) -> jax.Array:
@@ -225,8 +295,13 @@ def update(ls: LearnerState, batch: Transition, key: jax.Array, cfg: LearnerConf
     """num_epochs x num_minibatches PPO + dynamics steps on one rollout; returns (ls, metrics).
 
     Pure and jit-able (lax.scan over epochs and minibatches, shuffled from ``key``). Metrics
-    are means over all minibatch steps, except ``lr`` (the final learning rate).
+    are means over all minibatch steps, except ``lr`` (the final learning rate) and the
+    rollout's ``curiosity/novelty`` and ``curiosity/reward`` (``add_curiosity``).
     """
+    moments, curiosity_metrics = ls.curiosity, {}
+    if cfg.curiosity_coef:
+        with jax.named_scope("curiosity"):
+            batch, moments, curiosity_metrics = add_curiosity(ls.params, moments, batch, cfg, axis_name)
     with jax.named_scope("prepare_samples"):
         samples = prepare_samples(ls.params, batch, cfg, axis_name)
     m = samples.action.shape[0]
@@ -245,5 +320,5 @@ def update(ls: LearnerState, batch: Transition, key: jax.Array, cfg: LearnerConf
     (params, opt_state, lr), metrics = jax.lax.scan(epoch, carry, jax.random.split(key, cfg.num_epochs))
     metrics = jax.tree.map(jnp.mean, metrics)
     metrics["lr"] = lr
-    return LearnerState(params, opt_state, lr, ls.step + 1), metrics
+    return LearnerState(params, opt_state, lr, ls.step + 1, moments), {**metrics, **curiosity_metrics}
 
