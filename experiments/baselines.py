@@ -11,9 +11,12 @@ Each variant (``VARIANTS``: trainer overrides on the preset) trains as one seed 
 (``RUNS/<variant>/s<seed>``, ``python -m dhal_jax.train --seeds``), all for the same
 ``--iterations``. Then every seed's final policy is evaluated in each scenario in MJX
 (``python -m dhal_jax.eval --episodes N --seed 0``) and in C MuJoCo (``python -m
-dhal_jax.sim2sim --episodes M --seed 0``; ``--simulators`` picks). The paper's DreamWaQ and
-PPO-curiosity are not implemented here (``NOT_AVAILABLE``): they are listed as such, never
-trained. Writes to ``--out``:
+dhal_jax.sim2sim --episodes M --seed 0``; ``--simulators`` picks). DreamWaQ and
+PPO-curiosity have no automaton (``dhal_jax.learner`` module docstring): the estimator of
+DreamWaQ feeds its actor, the PPO-curiosity actor reads the observation history and earns an
+RND curiosity reward in the sim2real group (the reward curves and tables here are the env's
+rewards, without it). Both use the Gaussian policy of their own papers and the multi-critic
+setting of this code. Writes to ``--out``:
 
 - ``results.json``: the budget (preset, iterations, env steps per seed, seeds, what each
   variant reached; a diverged variant is reported with its last good checkpoints); per
@@ -26,7 +29,7 @@ trained. Writes to ``--out``:
 
 import sys
 
-from dhal_jax.config_utils import ConfigError, OneLineParser, check
+from dhal_jax.config_utils import OneLineParser, check
 from dhal_jax.envs.rewards import GROUPS
 from dhal_jax.experiments import campaign
 from dhal_jax.io.plots import plot_seed_bands
@@ -38,11 +41,11 @@ VARIANTS = {
     "single_critic": ("Our-wo-MC", ["learner.critic=single"]),
     "gaussian": ("Ours-wo-Beta", ["learner.policy=gaussian"]),
     "ppo_oracle_beta": ("PPO-oracle-beta", ["learner.actor_input=privileged"]),
-}
-#: The paper's other baselines, which this code does not implement.
-NOT_AVAILABLE = {
-    "dreamwaq": ("DreamWaQ", "not implemented: its velocity and future-observation estimator is not in this code"),
-    "ppo_curiosity": ("PPO-curiosity", "not implemented: no curiosity reward in this code"),
+    "dreamwaq": ("DreamWaQ", ["learner.actor_input=dreamwaq", "learner.policy=gaussian"]),
+    # coef 0.01: the normalised novelty (about 1 per step) at the scale of the sim2real
+    # group's positive terms (at most 1.8 x dt = 0.036 per step)
+    "ppo_curiosity": ("PPO-curiosity", ["learner.actor_input=history", "learner.policy=gaussian",
+                                        "learner.curiosity_coef=0.01"]),
 }
 #: Paper Table III, real robot, success % (None: complete failure, the table's cross).
 PAPER_TABLE_III = {
@@ -64,8 +67,6 @@ def parse_args(argv=None):
     args = p.parse_args(argv)
     args.variants = tuple(VARIANTS) if args.variants == "all" else tuple(args.variants.split(","))
     for v in args.variants:
-        if v in NOT_AVAILABLE:
-            raise ConfigError(f"{v} ({NOT_AVAILABLE[v][0]}) is {NOT_AVAILABLE[v][1]}")
         check(v in VARIANTS, f"unknown variant {v!r}; choose from {', '.join(VARIANTS)} or all")
     args.simulators = tuple(args.simulators.split(","))
     for s in args.simulators:
@@ -81,8 +82,6 @@ def success_table(args, per_variant: dict, simulator: str) -> str:
         paper = PAPER_TABLE_III.get(name)
         cells = [campaign.percent(v["success"][simulator][s]) + _paper(paper, s) for s in args.scenarios]
         rows.append([f"{VARIANTS[name][0]} (`{name}`)"] + cells)
-    for name, (label, why) in NOT_AVAILABLE.items():
-        rows.append([label] + [why if i == 0 else "" for i in range(len(args.scenarios))])
     return (f"Success in {SIMULATORS[simulator]}, mean [min, max] over seeds {','.join(map(str, args.seeds))}"
             f" (paper, real robot, Table III):\n\n" + campaign.markdown_table(header, rows))
 
@@ -123,7 +122,6 @@ def body(args) -> int:
                "eval": {"scenarios": list(args.scenarios), "seed": 0, "seconds": args.seconds,
                         "episodes": {s: episodes[s] for s in args.simulators}},
                "variants": per_variant,
-               "not_available": {n: {"paper_name": label, "reason": why} for n, (label, why) in NOT_AVAILABLE.items()},
                **campaign.provenance("experiments/baselines.py")}
     intro = (f"Baselines (cf. paper Sec. V-C): preset {args.preset}, {args.iterations} iterations for every "
              f"variant, seeds {','.join(map(str, args.seeds))}.\n\n")

@@ -11,6 +11,7 @@ two seeds that hold the shipped policy's checkpoint, 1 episode of 1 s in MJX and
 import dataclasses
 import importlib.util
 import json
+import math
 import shutil
 import subprocess
 import sys
@@ -68,14 +69,13 @@ def test_mode_count_trains_every_k_and_reports_the_loss(tmp_path):
     assert json.loads((out / "results.json").read_text())["modes"] == results["modes"]
 
 
-def test_baselines_trains_its_variants_and_lists_the_missing_ones(tmp_path):
+def test_baselines_trains_its_variants(tmp_path):
     out = tmp_path / "out"
     args = ["--variants", "ours", "--runs", str(tmp_path / "runs"), "--out", str(out)]
     proc = script("baselines", *args, *TOY)
     assert proc.returncode == 0, proc.stderr[-2000:]
     results = json.loads((out / "results.json").read_text())
     assert set(results["variants"]) == {"ours"} and results["budget"]["iterations"] == 2
-    assert set(results["not_available"]) == {"dreamwaq", "ppo_curiosity"}
     ours = results["variants"]["ours"]
     for group in ("glide", "push", "sim2real"):
         assert ours["curves"][group]["iteration"] == [0, 1]
@@ -87,6 +87,28 @@ def test_baselines_trains_its_variants_and_lists_the_missing_ones(tmp_path):
     other = script("baselines", *args, *TOY, "learner.num_modes=2")
     assert other.returncode == 2 and other.stderr.count("\n") == 1
     assert "was started with another config (config does not match the checkpoint: learner.num_modes" in other.stderr
+
+
+def test_baselines_trains_dreamwaq_and_ppo_curiosity(tmp_path):
+    """The two baselines without an automaton train end to end and are reported by name."""
+    runs, out = tmp_path / "runs", tmp_path / "out"
+    proc = script("baselines", "--variants", "dreamwaq,ppo_curiosity", "--runs", str(runs), "--out", str(out), *TOY)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    results = json.loads((out / "results.json").read_text())
+    assert {n: v["paper_name"] for n, v in results["variants"].items()} == {"dreamwaq": "DreamWaQ",
+                                                                           "ppo_curiosity": "PPO-curiosity"}
+    for variant in results["variants"].values():
+        assert all(variant["final_reward"][g]["mean"] is not None for g in ("glide", "push", "sim2real"))
+    own = {"dreamwaq": ("learner/estimator/velocity_mse", "learner/estimator/recon_mse"),
+           "ppo_curiosity": ("learner/curiosity/reward", "learner/curiosity/predictor_loss")}
+    for name, keys in own.items():
+        for seed in (0, 1):
+            records = [json.loads(r) for r in (runs / name / f"s{seed}" / "metrics.jsonl").read_text().splitlines()]
+            assert [r["iteration"] for r in records] == [0, 1]
+            assert all(math.isfinite(r[k]) for r in records for k in (*keys, "learner/policy_loss"))
+            assert "learner/dynamics/mse" not in records[-1]
+    text = (out / "results.md").read_text()
+    assert "DreamWaQ (`dreamwaq`)" in text and "PPO-curiosity (`ppo_curiosity`)" in text
 
 
 @pytest.fixture
@@ -118,7 +140,7 @@ def test_baselines_evaluates_every_seed_in_mjx_and_c_mujoco(shipped_group):
             saved = json.loads((base / "runs" / "ours" / f"s{seed}" / sim / str(iteration) / "ceramic.json").read_text())
             assert saved["ceramic"]["episodes"] == 1
     text = (out / "results.md").read_text()
-    assert "C MuJoCo" in text and "MJX" in text and "(paper: 100)" in text and "DreamWaQ" in text
+    assert "C MuJoCo" in text and "MJX" in text and "(paper: 100)" in text
 
 
 @pytest.mark.parametrize("name, args, message", [
@@ -126,7 +148,6 @@ def test_baselines_evaluates_every_seed_in_mjx_and_c_mujoco(shipped_group):
     ("mode_count", ["--preset", "toy"], "K1 trains env 'toy_hybrid', which has no scenarios; pass --scenarios none"),
     ("mode_count", ["iterations=5"], "give iterations as --iterations N, the same for every variant"),
     ("mode_count", ["--seeds", "1,1"], "--seeds lists a seed twice"),
-    ("baselines", ["--variants", "dreamwaq"], "dreamwaq (DreamWaQ) is not implemented"),
     ("baselines", ["--variants", "ours,nope"], "unknown variant 'nope'"),
     ("baselines", ["--simulators", "bullet"], "unknown simulator 'bullet'"),
     ("baselines", ["--scenarios", "moon"], "unknown scenario 'moon'"),
@@ -149,3 +170,9 @@ def test_each_baseline_variant_sets_what_the_paper_changes():
     assert learner["single_critic_transfer"].critic == "single_transfer"
     assert learner["gaussian"].policy == "gaussian"
     assert learner["ppo_oracle_beta"].actor_input == "privileged" and learner["ppo_oracle_beta"].policy == "beta"
+    dreamwaq, curiosity = learner["dreamwaq"], learner["ppo_curiosity"]
+    assert (dreamwaq.actor_input, dreamwaq.policy, dreamwaq.critic, dreamwaq.curiosity_coef) == (
+        "dreamwaq", "gaussian", "multi", 0.0)
+    assert (curiosity.actor_input, curiosity.policy, curiosity.critic) == ("history", "gaussian", "multi")
+    assert curiosity.curiosity_coef > 0
+    assert all(learner[n].curiosity_coef == 0.0 for n in variants if n != "ppo_curiosity")
