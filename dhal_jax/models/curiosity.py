@@ -2,7 +2,8 @@
 PPO-curiosity baseline (Sec. V-C, refs. rudin2022learning, zhang2024wococo).
 
 A fixed, randomly initialised target MLP and a trained predictor MLP of the same widths map
-the next clean proprioceptive frame to ``curiosity_features`` outputs; their squared error
+the next clean proprioceptive frame (the env's observation scales already make its entries
+O(1), so it gets no further normalisation) to ``curiosity_features`` outputs; their squared error
 (``novelty``) is high on frames unlike those the predictor was trained on. The intrinsic
 reward is the novelty divided by a running standard deviation of the novelty
 (``RewardMoments``, updated with every rollout before it normalises it).
