@@ -2,8 +2,8 @@
 
 Each benchmark is a subcommand with its own argparse subparser (``add_<name>_parser``) and a
 function ``bench_<name>(args) -> dict``; ``main`` prints the dict as JSON. Compile time is
-measured apart (ahead-of-time ``lower().compile()``) and excluded from every rate; each
-timed call runs after one warm-up call and ends with ``block_until_ready``.
+measured apart (ahead-of-time ``lower().compile()``, no persistent cache) and excluded from
+every rate; each timed call runs after one warm-up call and ends with ``block_until_ready``.
 
 env: raw MJX physics steps/s of the scene (``vmap(mjx.step)`` in a jitted ``lax.scan``,
 nominal model, random joint targets per control step) and full ``env.step`` env-steps/s
@@ -381,7 +381,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    configure_process()     # XLA flags, before JAX starts a backend
+    configure_process(compilation_cache=False)   # XLA flags; every compile timed is a real one
     try:
         args = build_parser().parse_args(argv)
         check(getattr(args, "iterations", 1) >= 1 and getattr(args, "repeats", 1) >= 1

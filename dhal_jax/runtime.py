@@ -5,8 +5,15 @@ first (its console script through ``dhal_jax.console``, ``python -m dhal_jax.TOO
 of the module); a program that drives dhal_jax from Python calls it too (opt-in), before its
 first JAX computation and before it imports mujoco: XLA reads ``XLA_FLAGS`` once, when the
 backend starts, and mujoco fixes its OpenGL backend (``MUJOCO_GL``) when first imported.
+
+The tools also keep compiled programs on disk (JAX's persistent compilation cache), so a
+resumed or repeated run loads its training program instead of compiling it again (the smoke
+preset on a 2-core CPU: 72 s to compile, 10 s from the cache). The folder is the user's
+``JAX_COMPILATION_CACHE_DIR``, else ``$XDG_CACHE_HOME/dhal_jax/xla`` (``~/.cache/dhal_jax/xla``);
+``JAX_ENABLE_COMPILATION_CACHE=false`` turns it off; deleting the folder is always safe.
 """
 
+import contextlib
 import os
 import sys
 from importlib import metadata
@@ -40,12 +47,58 @@ def headless_gl(environ, platform: str = sys.platform) -> bool:
     return platform.startswith("linux") and not display and "MUJOCO_GL" not in environ
 
 
-def configure_process() -> None:
-    """Set the XLA flags the tools run with (``xla_flags``) and, on a headless Linux machine
-    where mujoco is not imported yet, ``MUJOCO_GL=egl`` in ``os.environ``."""
+def compilation_cache_dir(environ) -> str:
+    """The folder of the persistent compilation cache: ``JAX_COMPILATION_CACHE_DIR`` if set,
+    else ``dhal_jax/xla`` under ``XDG_CACHE_HOME`` (default ``~/.cache``)."""
+    if environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return environ["JAX_COMPILATION_CACHE_DIR"]
+    base = environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "dhal_jax", "xla")
+
+
+def configure_process(compilation_cache: bool = True) -> None:
+    """Set the XLA flags the tools run with (``xla_flags``), on a headless Linux machine
+    where mujoco is not imported yet ``MUJOCO_GL=egl`` in ``os.environ``, and JAX's
+    persistent compilation cache (``compilation_cache_dir``; ``compilation_cache=False``
+    turns it off for this process, as the benchmarks do: they time real compiles)."""
     flags = os.environ.get("XLA_FLAGS", "")
     wanted = xla_flags(flags, jaxlib_version())
     if wanted != flags:
         os.environ["XLA_FLAGS"] = wanted
     if headless_gl(os.environ) and "mujoco" not in sys.modules:
         os.environ["MUJOCO_GL"] = "egl"
+    import jax      # no backend starts here; the cache is opened at the first compile
+
+    if not compilation_cache:
+        jax.config.update("jax_enable_compilation_cache", False)
+    elif jax.config.jax_compilation_cache_dir is None:
+        folder = compilation_cache_dir(os.environ)
+        try:                # a cache is only a speed-up: without a writable folder, compile
+            os.makedirs(folder, exist_ok=True)
+        except OSError:
+            return
+        if os.access(folder, os.W_OK):
+            jax.config.update("jax_compilation_cache_dir", folder)
+
+
+#: The event JAX records for each program it loads from the persistent compilation cache.
+CACHE_HIT_EVENT = "/jax/compilation_cache/cache_hits"
+
+
+@contextlib.contextmanager
+def cache_hits():
+    """Yields a list that gets one entry per program loaded from the persistent compilation
+    cache inside the ``with`` block (the trainer says so beside its compile time)."""
+    import jax
+
+    hits = []
+
+    def listener(event, **_):
+        if event == CACHE_HIT_EVENT:
+            hits.append(event)
+
+    jax.monitoring.register_event_listener(listener)
+    try:
+        yield hits
+    finally:
+        jax.monitoring.unregister_event_listener(listener)

@@ -102,3 +102,68 @@ def test_console_scripts_configure_the_process_before_the_tool_loads():
     assert proc.returncode == 0, proc.stderr[-2000:]
     expected = "egl" if sys.platform.startswith("linux") else "None"
     assert proc.stdout.strip().splitlines()[-1] == f"{expected} True"
+
+
+def test_compilation_cache_folder(tmp_path):
+    assert runtime.compilation_cache_dir({"JAX_COMPILATION_CACHE_DIR": "/c", "XDG_CACHE_HOME": "/x"}) == "/c"
+    assert runtime.compilation_cache_dir({"XDG_CACHE_HOME": str(tmp_path)}) == str(tmp_path / "dhal_jax" / "xla")
+    assert runtime.compilation_cache_dir({}).endswith(os.path.join(".cache", "dhal_jax", "xla"))
+
+
+#: Compiles one program twice in fresh processes; prints its cache hits and the files written.
+_CACHE_PROBE = """
+import json, os, sys
+from dhal_jax.runtime import configure_process
+configure_process(compilation_cache=sys.argv[1] == "on")
+import jax, jax.numpy as jnp
+hits = []
+jax.monitoring.register_event_listener(
+    lambda name, **kw: hits.append(name) if name == "/jax/compilation_cache/cache_hits" else None)
+jax.jit(lambda x: jnp.sin(x) @ x.T + 1.0)(jnp.ones((64, 64))).block_until_ready()
+folder = os.path.join(os.environ["XDG_CACHE_HOME"], "dhal_jax", "xla")
+print(json.dumps({"hits": len(hits), "files": len(os.listdir(folder)) if os.path.isdir(folder) else 0}))
+"""
+
+
+def _cache_probe(tmp_path, mode):
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env.update(JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), XDG_CACHE_HOME=str(tmp_path),
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
+    proc = subprocess.run([sys.executable, "-c", _CACHE_PROBE, mode], capture_output=True, text=True,
+                          env=env, cwd=ROOT, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_tools_load_a_program_compiled_by_an_earlier_run(tmp_path):
+    """A repeated or resumed run loads its compiled programs from the user's cache folder;
+    ``configure_process(compilation_cache=False)`` (the benchmarks) neither reads nor writes it."""
+    assert _cache_probe(tmp_path / "off", "off") == {"hits": 0, "files": 0}
+    first = _cache_probe(tmp_path / "on", "on")
+    assert first["hits"] == 0 and first["files"] >= 1
+    assert _cache_probe(tmp_path / "on", "on") == {"hits": first["files"], "files": first["files"]}
+    assert _cache_probe(tmp_path / "on", "off")["hits"] == 0
+
+
+def test_an_unusable_cache_folder_means_compiling_without_a_cache(tmp_path):
+    (tmp_path / "a_file").write_text("")
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env.update(JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), XDG_CACHE_HOME=str(tmp_path / "a_file"))
+    code = ("from dhal_jax.runtime import configure_process; configure_process(); import jax; "
+            "print(jax.config.jax_compilation_cache_dir, float(jax.jit(lambda x: 2 * x)(1.0)))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0 and proc.stdout.split() == ["None", "2.0"] and "Warning" not in proc.stderr
+
+
+def test_a_repeated_training_run_says_it_loaded_its_chunk_from_the_cache(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env.update(JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT), XDG_CACHE_HOME=str(tmp_path / "cache"))
+    logs = []
+    for run in ("a", "b"):
+        proc = subprocess.run([sys.executable, "-m", "dhal_jax.train", "--preset", "toy", "iterations=2",
+                               "tensorboard=false", "--out", str(tmp_path / run)],
+                              capture_output=True, text=True, env=env, cwd=ROOT, timeout=600)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        logs.append([line for line in proc.stdout.splitlines() if line.startswith("compiled in")])
+    assert len(logs[0]) == 1 and "cache" not in logs[0][0]
+    assert len(logs[1]) == 1 and logs[1][0].endswith("(loaded from the compilation cache)")

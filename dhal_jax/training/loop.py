@@ -43,6 +43,7 @@ from dhal_jax.config_utils import ConfigError, to_dict
 from dhal_jax.io.checkpoints import CheckpointError, Checkpointer
 from dhal_jax.io.files import write_text_atomic
 from dhal_jax.io.metrics import GROUPS, MetricsLogger, RateMeter, last_logged_iteration, progress_line
+from dhal_jax.runtime import cache_hits
 from dhal_jax.training.step import Trainer, TrainState, get_trainer, is_count_metric
 
 
@@ -239,7 +240,9 @@ def train_loop(trainer, runs: list, ts: TrainState, resumed: bool, stop=None, un
         n = min(cfg.chunk, cfg.iterations - it)
         if n not in trainer.compiled:   # keep compilation out of the measured rates
             log.message(f"compiling a {n}-iteration chunk ...")
-            log.message(f"compiled in {trainer.compile_chunk(ts, n):.1f} s")
+            with cache_hits() as hits:
+                seconds = trainer.compile_chunk(ts, n)
+            log.message(f"compiled in {seconds:.1f} s" + (" (loaded from the compilation cache)" if hits else ""))
         t0 = time.perf_counter()
         new_ts, metrics = trainer.chunk(ts, n)
         metrics = jax.device_get(metrics)
