@@ -279,3 +279,25 @@ def test_init_from_warm_starts_the_policy(runs, tmp_path, capsys):
     msg = _main_error(capsys, ["--preset", "toy", "--out", str(tmp_path / "bad2"), "init_from=/no/such/run"])
     assert "no such run or checkpoint" in msg
     assert not (tmp_path / "bad").exists() and not (tmp_path / "bad2").exists()
+
+
+_LEFTOVER = """
+import gc, sys
+from dhal_jax.io import checkpoints
+if sys.argv[1] == "silenced":
+    checkpoints._silence_leftovers()
+async def write_fragment():
+    pass
+leftover = write_fragment()     # a write a failed save never ran
+del leftover
+gc.collect()
+"""
+
+
+@pytest.mark.parametrize("mode", ["silenced", "plain"])
+def test_a_failed_saves_unawaited_write_is_not_reported(mode):
+    """After a failed save the one-line error stays the only output: orbax's write coroutines
+    that never ran are not reported as "never awaited" when collected."""
+    proc = subprocess.run([sys.executable, "-c", _LEFTOVER, mode], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert ("never awaited" in proc.stderr) == (mode == "plain"), proc.stderr

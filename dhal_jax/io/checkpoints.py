@@ -27,6 +27,7 @@ import os
 import re
 import shutil
 import sys
+import warnings
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -80,7 +81,8 @@ def _quiet_orbax():
     tensorstore work behind. It finishes after orbax closed its event loop, raising "Event
     loop is closed" as unraisable errors; asyncio reports their tasks' exceptions as "never
     retrieved" when it collects them, and orbax's worker threads log their failures (absl
-    ERROR records with tracebacks), some at interpreter exit. After a failure, these stay
+    ERROR records with tracebacks), some at interpreter exit, and a write coroutine that never
+    ran is reported as "never awaited" when it is collected. After a failure, these stay
     silenced."""
     hook = sys.unraisablehook
     sys.unraisablehook = lambda *_: None
@@ -102,6 +104,7 @@ def _silence_leftovers() -> None:
     sys.unraisablehook = lambda u: None if _is_closed_loop_error(u.exc_value) else hook(u)
     logging.getLogger("asyncio").addFilter(_drop_never_retrieved)   # a no-op once added
     logging.getLogger("absl").addFilter(_drop_worker_failure)
+    warnings.filterwarnings("ignore", message=r"coroutine .* was never awaited", category=RuntimeWarning)
 
 
 def _drop_worker_failure(record: logging.LogRecord) -> bool:
