@@ -31,7 +31,7 @@ from dhal_jax.envs.phase import phase_init, phase_step, phase_value
 from dhal_jax.envs.randomization import rolling_friction_force, sample_dr
 from dhal_jax.envs.sim import SceneIndex, load_scene
 from dhal_jax.envs.skateboard import RESET_KEYS
-from dhal_jax.envs.terrain import HeightField
+from dhal_jax.envs.terrain import HeightField, ground_under_feet
 from dhal_jax.envs.termination import CAUSES, termination_causes
 from dhal_jax.envs.types import SimFrame
 from dhal_jax.eval import check_episodes, parser, run_cli, scenario_config, summarize
@@ -98,12 +98,12 @@ def apply_dr(model, base, idx: SceneIndex, dr) -> None:
 
 def _observe(cfg, terrain, sim, contacts, phase, command, last_action, dr, key, history):
     """Contacts, observations and failure causes of a new SimFrame (the world's functions;
-    ``terrain``: the floor's ``HeightField`` or None, as ``SkateboardEnv.ground_height``)."""
+    ``terrain``: the floor's ``HeightField`` or None, as in ``SkateboardEnv``)."""
     contacts = detect_contacts(sim, contacts, cfg)
     pv = phase_value(phase, command, cfg)
     frame = actor_frame(sim, command, last_action, pv, key, cfg)
     history = fill_history(frame, cfg.history_len) if history is None else push_history(history, frame)
-    ground = 0.0 if terrain is None else terrain.height(sim.feet_pos[:, :2])
+    ground = ground_under_feet(terrain, sim.feet_pos)
     obs = {"actor": history, "critic": critic_obs(sim, command, last_action, pv, contacts, dr, phase, ground),
            "dynamics": jnp.concatenate([clean_frame(sim, pv), contacts.free_feet])}
     return obs, contacts, termination_causes(sim, cfg)

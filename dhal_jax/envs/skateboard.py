@@ -49,7 +49,7 @@ from dhal_jax.envs.phase import phase_init, phase_step, phase_value
 from dhal_jax.envs.randomization import rolling_friction_force, sample_dr
 from dhal_jax.envs.rewards import GROUPS, TERM_WEIGHTS, compute_rewards
 from dhal_jax.envs.sim import SceneIndex, body_linvel, load_scene, read_frame
-from dhal_jax.envs.terrain import HeightField, spawn_pads
+from dhal_jax.envs.terrain import HeightField, ground_under_feet, spawn_pads
 from dhal_jax.envs.termination import CAUSES, any_failure, termination_causes
 from dhal_jax.envs.types import ObsSpec, State
 
@@ -163,7 +163,7 @@ class SkateboardEnv:
     # --- observations ---
     def ground_height(self, sim):
         """Ground z under each foot (4,), or 0.0 where the floor is no height field."""
-        return 0.0 if self.terrain is None else self.terrain.height(sim.feet_pos[:, :2])
+        return ground_under_feet(self.terrain, sim.feet_pos)
 
     def _observe(self, sim, command, last_action, phase, contacts, dr, key, history=None):
         """(actor history, critic, dynamics target) of a SimFrame."""

@@ -70,3 +70,9 @@ class HeightField:
         low = self.z[r, c] * (1 - fx) + self.z[r, c + 1] * fx
         high = self.z[r + 1, c] * (1 - fx) + self.z[r + 1, c + 1] * fx
         return low * (1 - fy) + high * fy
+
+
+def ground_under_feet(terrain, feet_pos) -> jnp.ndarray:
+    """Ground z under each foot ``feet_pos`` (4, 3) on ``terrain`` (a ``HeightField``), or
+    0.0 where the floor is no height field (``terrain`` None)."""
+    return 0.0 if terrain is None else terrain.height(feet_pos[:, :2])
