@@ -7,8 +7,10 @@ writes into ``--out``: ``rollout.mcap`` (Foxglove log, ``docs/tools.md``), ``rol
 (tracking camera with the mode LED bar), ``fig9_modes.png`` (joints over modes, paper Fig. 9),
 ``fig6_prediction.png`` (predicted vs actual joints, Fig. 6), ``fig10_tsne.png`` (t-SNE of
 the actor's hidden layer, Fig. 10), ``latent_tsne.png`` (t-SNE of the selected mode's latent
-z, coloured by mode and by glide/push phase; not for a policy without a latent), and prints a JSON summary (the eval metrics of the
-episode and the file paths). Without ``--checkpoint`` it plays the shipped policy in
+z, coloured by mode and by glide/push phase; not for a policy without a latent), and prints a
+JSON summary: the eval metrics of the episode, ``tsne`` (``plots.separation`` of each map:
+``hidden_by_mode``, ``latent_by_mode``, ``latent_by_phase``; the paper's Sec. V-B, Fig. 10)
+and the file paths. Without ``--checkpoint`` it plays the shipped policy in
 ``dhal_jax/assets/policy/``. Scenarios, command and cycle period are those of
 ``dhal_jax.eval``. Bad input prints one ``error: ...`` line and exits with status 2.
 """
@@ -56,16 +58,21 @@ def play(params, learner_config, base_env_config, out_dir, seconds: float = 10.0
         "fig9": plots.plot_modes(out / "fig9_modes.png", ep["time"], ep["q"], ep["mode"], k),
         "fig6": plots.plot_prediction(out / "fig6_prediction.png", ep["time"],
                                       ep["predicted_dynamics"], ep["actual_dynamics"], ep["mode"]),
-        "fig10": plots.plot_tsne(out / "fig10_tsne.png", ep["hidden"], ep["mode"], k, seed=seed),
     }
+    tsne = {}
+    files["fig10"], tsne["hidden_by_mode"] = plots.plot_tsne(out / "fig10_tsne.png", ep["hidden"], ep["mode"], k,
+                                                             seed=seed, with_separation=True)
     if ep["latent"].shape[-1]:          # the history actor (PPO-curiosity) has no latent
-        files["latent_tsne"] = plots.plot_latent_tsne(out / "latent_tsne.png", ep["latent"], ep["mode"],
-                                                      ep["push_indicator"], k, seed=seed)
+        files["latent_tsne"], latent = plots.plot_latent_tsne(out / "latent_tsne.png", ep["latent"], ep["mode"],
+                                                              ep["push_indicator"], k, seed=seed,
+                                                              with_separation=True)
+        tsne["latent_by_mode"], tsne["latent_by_phase"] = latent["by_mode"], latent["by_phase"]
     if video:
         files["video"] = write_rollout_video(out / "rollout.mp4", env.mj_model, ep["qpos"],
                                              ep["mode"], ep["mode_probs"], cfg.control_dt,
                                              width=width, height=height)
     summary = summarize(initial, rec)
+    summary["tsne"] = tsne
     summary["files"] = {name: str(path) for name, path in files.items()}
     return summary
 

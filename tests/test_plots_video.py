@@ -62,6 +62,36 @@ def test_tsne_of_a_short_rollout_and_bad_input():
         plots.tsne_embedding(np.zeros(10))
 
 
+def test_separation_against_chance():
+    rng = np.random.default_rng(0)
+    labels = np.repeat(np.arange(3), [60, 30, 10])              # unequal: chance is not 1/3
+    centres = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
+    emb = centres[labels] + rng.normal(size=(100, 2))
+    chance = (60 * 59 + 30 * 29 + 10 * 9) / (100 * 99)
+    sep = plots.separation(emb, labels, k=5)
+    assert sep["knn_agreement"] > 0.98 and sep["silhouette"] > 0.7
+    assert sep["chance"] == pytest.approx(chance) and (sep["points"], sep["k"], sep["labels"]) == (100, 5, 3)
+    shuffled = [plots.separation(emb, rng.permutation(labels), k=5) for _ in range(5)]
+    assert abs(np.mean([s["knn_agreement"] for s in shuffled]) - chance) < 0.05
+    assert all(s["silhouette"] < 0.1 for s in shuffled)
+    one = plots.separation(emb, np.zeros(100, int))
+    assert one["silhouette"] is None and one["knn_agreement"] == one["chance"] == 1.0
+    assert plots.separation(emb[:3], labels[:3], k=10)["k"] == 2  # capped at N - 1
+    json.dumps(sep)
+    with pytest.raises(ValueError, match="embedding"):
+        plots.separation(emb, labels[:50])
+
+
+def test_tsne_figures_report_separation(tmp_path):
+    x, labels = _clusters(n_per=20, dim=8)
+    path, sep = plots.plot_tsne(tmp_path / "fig10.png", x, labels, 3, with_separation=True)
+    assert _is_png(path) and sep["points"] == 60 and sep["knn_agreement"] > 0.9 > 0.4 > sep["chance"]
+    path, sep = plots.plot_latent_tsne(tmp_path / "latent.png", x, labels, labels == 1, 3, with_separation=True)
+    assert _is_png(path) and set(sep) == {"by_mode", "by_phase"}
+    assert sep["by_phase"]["labels"] == 2
+    assert sep["by_phase"]["chance"] == pytest.approx((40 * 39 + 20 * 19) / (60 * 59))
+
+
 def test_latent_tsne_figure(tmp_path, monkeypatch):
     latent, mode = _clusters(n_per=40, dim=20)
     push = (mode == 1).astype(np.float32)
@@ -213,6 +243,8 @@ def test_play_writes_every_output(played):
         stats = make_reader(f).get_summary().statistics
     assert set(stats.channel_message_counts.values()) == {1, steps}   # static scene once
     assert summary["episodes"] == 1 and set(summary["files"]) == {"mcap", "fig9", "fig6", "fig10", "latent_tsne", "video"}
+    assert set(summary["tsne"]) == {"hidden_by_mode", "latent_by_mode", "latent_by_phase"}
+    assert all(s["points"] == steps and 0 <= s["chance"] <= 1 for s in summary["tsne"].values())
 
 
 def test_rollout_records_are_aligned(played):

@@ -30,7 +30,7 @@ Measured with the defaults (CPU; docs/results/slds/), accuracy / MSE:
     1      0.339 0.0367   0.656 0.0219   0.972 0.0177   0.831 0.0206
     2      0.335 0.0342   0.655 0.0213   0.976 0.0181   0.843 0.0191
 
-The noise floor is 0.0098 (noise^2), a least-squares affine fit of the window 0.035. The
+The noise floor is 0.0100 (noise^2), a least-squares affine fit of the window 0.035. The
 paper's claim (K = 3 recovers the true modes and predicts better than K = 1) is reproduced;
 K = 2 lies between; K = 4 (all four modes kept in use by ``mode_balance_coef``) predicts
 about as well as K = 3, slightly worse on every seed, its extra mode splitting and mixing

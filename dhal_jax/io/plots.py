@@ -4,6 +4,7 @@
 - ``plot_prediction``: the selected mode's predicted vs the actual joint trajectory (Fig. 6).
 - ``plot_tsne``: t-SNE (scikit-learn) of the actor's hidden layer coloured by mode (Fig. 10).
 - ``plot_latent_tsne``: t-SNE of the selected mode's latent, coloured by mode and by phase.
+- ``separation``: how clearly labels separate in such a 2-D map, beside chance (Fig. 10).
 - ``plot_training_curves``: reward-group curves from a trainer's ``metrics.jsonl``.
 - ``plot_seed_bands``: curves over training, mean and min/max over seeds (Figs. 7 and 8).
 - ``plot_mode_identification``: identified against true modes over time (appendix, SLDS).
@@ -115,6 +116,41 @@ def tsne_embedding(x, perplexity: float = 30.0, seed: int = 0) -> np.ndarray:
         return tsne.fit_transform(x)
 
 
+def separation(embedding, labels, k: int = 10) -> dict:
+    """How clearly ``labels`` separate in a 2-D ``embedding`` (paper Sec. V-B, Fig. 10: "the
+    latent space exhibits a clearly defined distribution across different modes"):
+
+    - ``knn_agreement``: the mean fraction of each point's ``k`` nearest neighbours
+      (scikit-learn ``NearestNeighbors``, the point itself left out) that share its label;
+    - ``chance``: what a random embedding gives, sum_c n_c (n_c - 1) / (N (N - 1)) (the sum of
+      squared label frequencies, drawn without replacement);
+    - ``silhouette``: scikit-learn's ``silhouette_score`` (-1..1), None for a single label;
+    - ``points``, ``k`` (capped at N - 1) and ``labels`` (how many distinct)."""
+    from sklearn.metrics import silhouette_score
+    from sklearn.neighbors import NearestNeighbors
+
+    emb, labels = np.asarray(embedding, np.float64), np.asarray(labels).ravel()
+    if emb.ndim != 2 or len(emb) != len(labels) or len(emb) < 2:
+        raise ValueError(f"separation needs an (N, D) embedding with N >= 2 and N labels, "
+                         f"got {emb.shape} and {labels.shape}")
+    n = len(emb)
+    k = int(min(k, n - 1))
+    _, idx = NearestNeighbors(n_neighbors=k + 1).fit(emb).kneighbors(emb)
+    # drop each point itself (also where duplicates make it not come first)
+    neighbours = np.array([[j for j in row if j != i][:k] for i, row in enumerate(idx)])
+    agreement = float(np.mean(labels[neighbours] == labels[:, None]))
+    counts = np.unique(labels, return_counts=True)[1]
+    chance = float(np.sum(counts * (counts - 1)) / (n * (n - 1)))
+    silhouette = float(silhouette_score(emb, labels)) if 2 <= len(counts) <= n - 1 else None
+    return {"knn_agreement": agreement, "chance": chance, "silhouette": silhouette, "points": n,
+            "k": k, "labels": int(len(counts))}
+
+
+def _separation_text(sep: dict) -> str:
+    sil = "n/a" if sep["silhouette"] is None else f"{sep['silhouette']:.2f}"
+    return f"{sep['k']}-NN agreement {sep['knn_agreement']:.2f} (chance {sep['chance']:.2f}), silhouette {sil}"
+
+
 def _subsample(max_points: int, seed: int, *arrays) -> list:
     """The same random ``max_points`` rows (in time order) of every array, or all rows."""
     n = len(arrays[0])
@@ -139,29 +175,40 @@ def _mode_groups(num_modes: int) -> list:
     return [(m, f"mode {m + 1}", mode_color(m)) for m in range(num_modes)]
 
 
-def plot_tsne(path, hidden, mode, num_modes: int, max_points: int = 1000, seed: int = 0) -> Path:
-    """t-SNE of the actor's hidden-layer activations coloured by mode (paper Fig. 10)."""
+def plot_tsne(path, hidden, mode, num_modes: int, max_points: int = 1000, seed: int = 0,
+              with_separation: bool = False):
+    """t-SNE of the actor's hidden-layer activations coloured by mode (paper Fig. 10), with the
+    modes' ``separation`` in the title. Returns the path, or ``(path, separation)``."""
     hidden, mode = _subsample(max_points, seed, hidden, mode)
+    emb = tsne_embedding(hidden, seed=seed)
+    sep = separation(emb, mode)
     fig, ax = plt.subplots(figsize=(6.5, 6))
-    _scatter_groups(ax, tsne_embedding(hidden, seed=seed), mode, _mode_groups(num_modes))
-    ax.set_title(f"t-SNE of the actor's hidden layer, {len(hidden)} steps (cf. paper Fig. 10)")
-    return _save(fig, path)
+    _scatter_groups(ax, emb, mode, _mode_groups(num_modes))
+    ax.set_title(f"t-SNE of the actor's hidden layer, {len(hidden)} steps (cf. paper Fig. 10)\n"
+                 f"modes: {_separation_text(sep)}", fontsize=9)
+    path = _save(fig, path)
+    return (path, sep) if with_separation else path
 
 
 def plot_latent_tsne(path, latent, mode, push_indicator, num_modes: int, max_points: int = 1000,
-                     seed: int = 0) -> Path:
+                     seed: int = 0, with_separation: bool = False):
     """t-SNE of the selected mode's VAE latent z (the actor's input, eq. 6) over a rollout:
     left coloured by the automaton's mode, right by the task phase (push where the push
-    indicator is > 0.5, else glide; the pairing of ``dhal_jax.eval.summarize``)."""
+    indicator is > 0.5, else glide; the pairing of ``dhal_jax.eval.summarize``), each panel's
+    ``separation`` in its title (paper Sec. V-B, Fig. 10). Returns the path, or
+    ``(path, {"by_mode": separation, "by_phase": separation})``."""
     latent, mode, push = _subsample(max_points, seed, latent, mode, push_indicator)
+    phase = (push > 0.5).astype(int)
     emb = tsne_embedding(latent, seed=seed)
+    sep = {"by_mode": separation(emb, mode), "by_phase": separation(emb, phase)}
     fig, (by_mode, by_phase) = plt.subplots(1, 2, figsize=(12, 5.8))
     _scatter_groups(by_mode, emb, mode, _mode_groups(num_modes))
-    by_mode.set_title("coloured by mode")
-    _scatter_groups(by_phase, emb, (push > 0.5).astype(int), PHASE_GROUPS)
-    by_phase.set_title("coloured by phase")
+    by_mode.set_title(f"coloured by mode\n{_separation_text(sep['by_mode'])}", fontsize=9)
+    _scatter_groups(by_phase, emb, phase, PHASE_GROUPS)
+    by_phase.set_title(f"coloured by phase\n{_separation_text(sep['by_phase'])}", fontsize=9)
     fig.suptitle(f"t-SNE of the selected mode's latent z, {len(latent)} steps (cf. paper Fig. 10)")
-    return _save(fig, path)
+    path = _save(fig, path)
+    return (path, sep) if with_separation else path
 
 
 def read_metrics(path) -> list:
