@@ -60,12 +60,11 @@ def play(params, learner_config, base_env_config, out_dir, seconds: float = 10.0
                                       ep["predicted_dynamics"], ep["actual_dynamics"], ep["mode"]),
     }
     tsne = {}
-    files["fig10"], tsne["hidden_by_mode"] = plots.plot_tsne(out / "fig10_tsne.png", ep["hidden"], ep["mode"], k,
-                                                             seed=seed, with_separation=True)
+    files["fig10"], tsne["hidden_by_mode"] = plots.plot_tsne(out / "fig10_tsne.png", ep["hidden"], ep["mode"],
+                                                             k, seed=seed)
     if ep["latent"].shape[-1]:          # the history actor (PPO-curiosity) has no latent
         files["latent_tsne"], latent = plots.plot_latent_tsne(out / "latent_tsne.png", ep["latent"], ep["mode"],
-                                                              ep["push_indicator"], k, seed=seed,
-                                                              with_separation=True)
+                                                              ep["push_indicator"], k, seed=seed)
         tsne["latent_by_mode"], tsne["latent_by_phase"] = latent["by_mode"], latent["by_phase"]
     if video:
         files["video"] = write_rollout_video(out / "rollout.mp4", env.mj_model, ep["qpos"],

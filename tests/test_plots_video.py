@@ -50,7 +50,7 @@ def test_tsne_separates_clusters(tmp_path):
     between = np.linalg.norm(y[labels == 0].mean(0) - y[labels == 1].mean(0))
     assert between > 2 * within
     np.testing.assert_array_equal(plots.tsne_embedding(x, perplexity=20), y)   # seeded
-    assert _is_png(plots.plot_tsne(tmp_path / "fig10.png", x, labels, 3))
+    assert _is_png(plots.plot_tsne(tmp_path / "fig10.png", x, labels, 3)[0])
 
 
 def test_tsne_of_a_short_rollout_and_bad_input():
@@ -84,9 +84,9 @@ def test_separation_against_chance():
 
 def test_tsne_figures_report_separation(tmp_path):
     x, labels = _clusters(n_per=20, dim=8)
-    path, sep = plots.plot_tsne(tmp_path / "fig10.png", x, labels, 3, with_separation=True)
+    path, sep = plots.plot_tsne(tmp_path / "fig10.png", x, labels, 3)
     assert _is_png(path) and sep["points"] == 60 and sep["knn_agreement"] > 0.9 > 0.4 > sep["chance"]
-    path, sep = plots.plot_latent_tsne(tmp_path / "latent.png", x, labels, labels == 1, 3, with_separation=True)
+    path, sep = plots.plot_latent_tsne(tmp_path / "latent.png", x, labels, labels == 1, 3)
     assert _is_png(path) and set(sep) == {"by_mode", "by_phase"}
     assert sep["by_phase"]["labels"] == 2
     assert sep["by_phase"]["chance"] == pytest.approx((40 * 39 + 20 * 19) / (60 * 59))
@@ -95,7 +95,7 @@ def test_tsne_figures_report_separation(tmp_path):
 def test_latent_tsne_figure(tmp_path, monkeypatch):
     latent, mode = _clusters(n_per=40, dim=20)
     push = (mode == 1).astype(np.float32)
-    assert _is_png(plots.plot_latent_tsne(tmp_path / "latent_tsne.png", latent, mode, push, 3))
+    assert _is_png(plots.plot_latent_tsne(tmp_path / "latent_tsne.png", latent, mode, push, 3)[0])
     assert [p.name for p in tmp_path.iterdir()] == ["latent_tsne.png"]
     figures = []
     monkeypatch.setattr(plots, "_save", lambda fig, path: figures.append(fig))

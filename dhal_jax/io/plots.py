@@ -175,10 +175,9 @@ def _mode_groups(num_modes: int) -> list:
     return [(m, f"mode {m + 1}", mode_color(m)) for m in range(num_modes)]
 
 
-def plot_tsne(path, hidden, mode, num_modes: int, max_points: int = 1000, seed: int = 0,
-              with_separation: bool = False):
+def plot_tsne(path, hidden, mode, num_modes: int, max_points: int = 1000, seed: int = 0):
     """t-SNE of the actor's hidden-layer activations coloured by mode (paper Fig. 10), with the
-    modes' ``separation`` in the title. Returns the path, or ``(path, separation)``."""
+    modes' ``separation`` in the title. Returns ``(path, separation)``."""
     hidden, mode = _subsample(max_points, seed, hidden, mode)
     emb = tsne_embedding(hidden, seed=seed)
     sep = separation(emb, mode)
@@ -186,16 +185,15 @@ def plot_tsne(path, hidden, mode, num_modes: int, max_points: int = 1000, seed: 
     _scatter_groups(ax, emb, mode, _mode_groups(num_modes))
     ax.set_title(f"t-SNE of the actor's hidden layer, {len(hidden)} steps (cf. paper Fig. 10)\n"
                  f"modes: {_separation_text(sep)}", fontsize=9)
-    path = _save(fig, path)
-    return (path, sep) if with_separation else path
+    return _save(fig, path), sep
 
 
 def plot_latent_tsne(path, latent, mode, push_indicator, num_modes: int, max_points: int = 1000,
-                     seed: int = 0, with_separation: bool = False):
+                     seed: int = 0):
     """t-SNE of the selected mode's VAE latent z (the actor's input, eq. 6) over a rollout:
     left coloured by the automaton's mode, right by the task phase (push where the push
     indicator is > 0.5, else glide; the pairing of ``dhal_jax.eval.summarize``), each panel's
-    ``separation`` in its title (paper Sec. V-B, Fig. 10). Returns the path, or
+    ``separation`` in its title (paper Sec. V-B, Fig. 10). Returns
     ``(path, {"by_mode": separation, "by_phase": separation})``."""
     latent, mode, push = _subsample(max_points, seed, latent, mode, push_indicator)
     phase = (push > 0.5).astype(int)
@@ -207,8 +205,7 @@ def plot_latent_tsne(path, latent, mode, push_indicator, num_modes: int, max_poi
     _scatter_groups(by_phase, emb, phase, PHASE_GROUPS)
     by_phase.set_title(f"coloured by phase\n{_separation_text(sep['by_phase'])}", fontsize=9)
     fig.suptitle(f"t-SNE of the selected mode's latent z, {len(latent)} steps (cf. paper Fig. 10)")
-    path = _save(fig, path)
-    return (path, sep) if with_separation else path
+    return _save(fig, path), sep
 
 
 def read_metrics(path) -> list:
