@@ -102,3 +102,12 @@ def cache_hits():
         yield hits
     finally:
         jax.monitoring.unregister_event_listener(listener)
+
+
+def device_description() -> str:
+    """The local devices JAX computes on, as results name their card: ``gpu NVIDIA H100 80GB
+    HBM3 x1``, ``cpu cpu x1``."""
+    import jax
+
+    devices = jax.local_devices()
+    return f"{devices[0].platform} {devices[0].device_kind} x{len(devices)}"

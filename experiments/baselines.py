@@ -23,7 +23,8 @@ setting of this code. Writes to ``--out``:
   variant the paper's name, the mean reward per step of the three reward groups (glide, push,
   sim2real: curve over training and final value, each seed's mean over its last 5 % of
   iterations; mean, min and max over seeds), the success rate per scenario and simulator
-  (mean, min, max over seeds) beside the paper's real-robot Table III; card, date, command;
+  (mean, min, max over seeds) beside the paper's real-robot Table III; training and
+  evaluation cards, date, command;
 - ``results.md``: the final rewards and the success tables; ``training_rewards.png``: the reward curves (cf. Fig. 8).
 """
 
@@ -122,7 +123,7 @@ def body(args) -> int:
                "eval": {"scenarios": list(args.scenarios), "seed": 0, "seconds": args.seconds,
                         "episodes": {s: episodes[s] for s in args.simulators}},
                "variants": per_variant,
-               **campaign.provenance("experiments/baselines.py")}
+               **campaign.provenance("experiments/baselines.py", [args.runs / n for n in variants])}
     intro = (f"Baselines (cf. paper Sec. V-C): preset {args.preset}, {args.iterations} iterations for every "
              f"variant, seeds {','.join(map(str, args.seeds))}.\n\n")
     tables = [reward_table(per_variant)]

@@ -16,7 +16,7 @@ ceramic by default). Writes to ``--out``:
   dynamics-prediction MSE (``learner/dynamics/mse``, the loss of Fig. 7: each seed's mean over
   its last 5 % of iterations; mean, min and max over seeds), its curve over training (mean,
   min, max per iteration), the success rate per scenario (mean, min, max over seeds); what the
-  runs say about the paper's claim (``claim``); card, date and command;
+  runs say about the paper's claim (``claim``); training and evaluation cards, date and command;
 - ``results.md``: the same as a table; ``dynamics_loss.png``: the curves (cf. Fig. 7).
 
 The paper's claim: K = 1 predicts worst, the gain levels off from K = 2 and K = 4 converges to
@@ -87,7 +87,7 @@ def body(args) -> int:
                "budget": campaign.budget(args, names),
                "eval": {"tool": "dhal_jax.eval", "episodes": args.episodes, "seed": 0, "seconds": args.seconds,
                         "scenarios": list(args.scenarios)},
-               "modes": per_k, "claim": claim(final), **campaign.provenance("experiments/mode_count.py")}
+               "modes": per_k, "claim": claim(final), **campaign.provenance("experiments/mode_count.py", [args.runs / n for n in names])}
     header = ["K", "final dynamics MSE, mean [min, max]"] + [f"{s} success %" for s in args.scenarios]
     rows = [[v["num_modes"], campaign.mean_range(v["final_dynamics_mse"])]
             + [campaign.percent(v["success"][s]) for s in args.scenarios] for v in per_k.values()]

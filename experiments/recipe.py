@@ -14,7 +14,8 @@ done it evaluates each scenario (``python -m dhal_jax.eval --episodes 100 --seed
 paper's success definition, Sec. V), draws the reward-group curves
 (``training_curves.png``) and writes ``results.json``: per-scenario success beside the
 paper's real-robot row (Table III), the recipe's targets and whether each is met, trainer
-wall clock summed over every piece (compiles included), env steps, card and date.
+wall clock summed over every piece (compiles included), env steps, the cards that trained
+the run (its ``launches.jsonl``) and the card that evaluated it, the date and the command.
 ``key=value`` overrides go to the trainer when the run starts (they are then part of its
 ``config.json``; a resume takes the saved config).
 """
@@ -94,7 +95,7 @@ def summary(args, evals: dict) -> dict:
     return {"preset": cfg["preset"], "seed": cfg["seed"], "run": str(args.out),
             "iterations": iterations, "env_steps": iterations * cfg["num_envs"] * cfg["num_steps"],
             "trainer_wall_clock_s": round(sum(p["seconds"] for p in pieces), 1), "pieces": len(pieces),
-            **campaign.provenance("experiments/recipe.py"),
+            **campaign.provenance("experiments/recipe.py", [args.out]),
             "eval": {"episodes": args.episodes, "seed": 0, "seconds": args.seconds},
             "scenarios": table, "modes": modes,
             "all_met": all(t["met"] for t in table.values()) and bool(modes and modes["met"])}

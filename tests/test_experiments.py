@@ -61,6 +61,7 @@ def test_mode_count_trains_every_k_and_reports_the_loss(tmp_path):
     assert results["claim"]["k1_worst"] in (True, False) and "K3" in results["claim"]["relative_to_previous"]
     assert (out / "dynamics_loss.png").stat().st_size > 0
     assert "| 1 |" in (out / "results.md").read_text()
+    assert results["training_cards"] == ["cpu cpu x1"] and results["eval_card"] == "cpu cpu x1"
 
     again = script("mode_count", *args)             # done already: nothing trains again
     assert again.returncode == 0, again.stderr[-2000:]
@@ -176,3 +177,24 @@ def test_each_baseline_variant_sets_what_the_paper_changes():
     assert (curiosity.actor_input, curiosity.policy, curiosity.critic) == ("history", "gaussian", "multi")
     assert curiosity.curiosity_coef > 0
     assert all(learner[n].curiosity_coef == 0.0 for n in variants if n != "ppo_curiosity")
+
+
+def test_training_cards_lists_each_card_once_in_the_order_it_trained(tmp_path):
+    """From the runs' launches.jsonl (seed groups and single runs; a line a kill cut short
+    and a run that never launched are skipped)."""
+    from dhal_jax.experiments.campaign import training_cards
+
+    def launches(run_dir, *devices, cut=False):
+        run_dir.mkdir(parents=True)
+        (run_dir / "config.json").write_text("{}")
+        lines = [json.dumps({"iteration": 0, "devices": d}) for d in devices]
+        (run_dir / "launches.jsonl").write_text("\n".join(lines + (['{"devic'] if cut else [])) + "\n")
+
+    launches(tmp_path / "group" / "s0", "gpu NVIDIA H100 80GB HBM3 x1", "gpu NVIDIA H200 x1")
+    launches(tmp_path / "group" / "s1", "gpu NVIDIA H100 80GB HBM3 x1", cut=True)
+    launches(tmp_path / "single", "gpu NVIDIA H200 x1", "cpu cpu x1")
+    (tmp_path / "never").mkdir()
+    assert training_cards([tmp_path / "group", tmp_path / "single", tmp_path / "never"]) == [
+        "gpu NVIDIA H100 80GB HBM3 x1", "gpu NVIDIA H200 x1", "cpu cpu x1"]
+    assert training_cards([tmp_path / "missing"]) == []
+

@@ -27,11 +27,13 @@ def test_recipe_trains_evaluates_and_resumes(tmp_path):
     assert ceramic["met"] == (ceramic["success"] >= 95)
     assert results["all_met"] is False            # two iterations do not ride
     assert (run / "training_curves.png").is_file() and (run / "eval" / "ceramic.json").is_file()
+    assert results["training_cards"] == ["cpu cpu x1"] and results["eval_card"] == "cpu cpu x1"
 
     again = recipe(*TINY, "--out", str(run))      # done already: no training, the eval is kept
     assert again.returncode == 0, again.stderr[-2000:]
     pieces = [json.loads(line) for line in (run / "recipe_pieces.jsonl").read_text().splitlines()]
     assert [(p["from_iteration"], p["to_iteration"]) for p in pieces] == [(0, 2), (2, 2)]
+    assert len((run / "launches.jsonl").read_text().splitlines()) == 1    # the second call trained nothing
     assert json.loads((run / "results.json").read_text())["scenarios"] == results["scenarios"]
 
 

@@ -22,8 +22,8 @@ SEEDS = (0, 3)
 TIMING = ("seconds", "env_steps_per_s")
 
 
-def records(run_dir):
-    return [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+def records(run_dir, name="metrics.jsonl"):
+    return [json.loads(line) for line in (run_dir / name).read_text().splitlines()]
 
 
 def leaves(tree):
@@ -76,6 +76,10 @@ def test_a_seed_loads_as_a_policy_and_resumes_alone(group):
     assert resume and cfg == dataclasses.replace(cfgs[1], iterations=6)
     assert int(run(cfg, run_dir, resume=True, stream=io.StringIO()).iteration) == 6
     assert [r["iteration"] for r in records(base / "alone")] == list(range(6))
+    # one launch line per start or resume that trained: the group's start, this resume
+    assert [launch["iteration"] for launch in records(base / "alone", "launches.jsonl")] == [0, 4]
+    run(cfg, run_dir, resume=True, stream=io.StringIO())          # nothing left to train
+    assert len(records(base / "alone", "launches.jsonl")) == 2
 
 
 def test_the_group_resumes_from_the_last_step_every_seed_saved(group):

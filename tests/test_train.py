@@ -49,6 +49,8 @@ def test_run_dir_holds_config_checkpoint_metrics_tensorboard(short_run):
     assert any((run_dir / "tb").iterdir())
     assert [r["iteration"] for r in records] == [0, 1, 2, 3]
     assert int(ts.iteration) == 4
+    (launch,) = [json.loads(line) for line in (run_dir / "launches.jsonl").read_text().splitlines()]
+    assert launch["iteration"] == 0 and launch["devices"] == "cpu cpu x1" and launch["jax"]
 
 
 def test_metrics_have_documented_keys_and_finite_values(short_run):

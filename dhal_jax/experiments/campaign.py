@@ -27,12 +27,12 @@ from typing import NamedTuple
 import jax
 
 from dhal_jax.config import PRESETS, build_config, parse_overrides
-from dhal_jax.io.files import write_text_atomic
+from dhal_jax.io.files import json_lines, write_text_atomic
 from dhal_jax.config_utils import ConfigError, check
 from dhal_jax.eval import SCENARIOS
 from dhal_jax.io.checkpoints import CheckpointError
 from dhal_jax.io.plots import read_metrics
-from dhal_jax.training.loop import check_matches, first_nonfinite
+from dhal_jax.training.loop import LAUNCHES, check_matches, first_nonfinite
 from dhal_jax.training.seeds import parse_seeds, seed_dir, seed_dirs
 
 #: Evaluation tools: the module each runs and its per-seed result folder.
@@ -295,15 +295,30 @@ def budget(args, variants: dict) -> dict:
 
 
 def card() -> str:
-    """The device the children compute on (a subprocess: this process keeps no GPU memory)."""
-    code = "import jax; d = jax.devices()[0]; print(d.platform, getattr(d, 'device_kind', ''))"
+    """The devices the children compute on (a subprocess: this process keeps no GPU memory)."""
+    code = "from dhal_jax.runtime import device_description; print(device_description())"
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           env={**os.environ, **CHILD_ENV}).stdout.strip()
 
 
-def provenance(script: str) -> dict:
-    return {"card": card(), "date": datetime.date.today().isoformat(),
-            "command": f"python {script} " + " ".join(sys.argv[1:])}
+def training_cards(paths) -> list:
+    """The distinct devices that trained the runs under ``paths`` (run directories or seed
+    groups), from their ``launches.jsonl``, in the order they first trained."""
+    cards = []
+    for path in paths:
+        for run in seed_dirs(path) or [Path(path)]:
+            launches = Path(run) / LAUNCHES
+            for _, line in json_lines(launches) if launches.is_file() else []:
+                if isinstance(line, dict) and line.get("devices") and line["devices"] not in cards:
+                    cards.append(line["devices"])
+    return cards
+
+
+def provenance(script: str, runs) -> dict:
+    """Where the results came from: the cards that trained ``runs`` (``training_cards``), the
+    card that evaluated them (this call's), the date and the command."""
+    return {"training_cards": training_cards(runs), "eval_card": card(),
+            "date": datetime.date.today().isoformat(), "command": f"python {script} " + " ".join(sys.argv[1:])}
 
 
 def mean_range(stats: dict) -> str:

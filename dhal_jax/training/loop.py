@@ -19,11 +19,15 @@ and, when episodes ended in the iteration, ``episode/return_<group>``, ``episode
 random step (``env.start``, as the reference's ``init_at_random_ep_len``), so that episode's
 length counts the skipped steps but its return only what the run earned.
 
+Each start or resume appends a line to ``launches.jsonl`` (``record_launch``: time, iteration,
+devices, versions).
+
 A non-finite loss or reward stops the run (``TrainingDiverged``) keeping the last good
 checkpoint; ``GracefulStop`` turns the first SIGINT into a stop after the running chunk.
 """
 
 import dataclasses
+import datetime
 import json
 import math
 import os
@@ -32,6 +36,7 @@ import signal
 import sys
 import threading
 import time
+from importlib import metadata
 from pathlib import Path
 from typing import NamedTuple
 
@@ -43,7 +48,7 @@ from dhal_jax.config_utils import ConfigError, to_dict
 from dhal_jax.io.checkpoints import CheckpointError, Checkpointer
 from dhal_jax.io.files import write_text_atomic
 from dhal_jax.io.metrics import GROUPS, MetricsLogger, RateMeter, last_logged_iteration, progress_line
-from dhal_jax.runtime import cache_hits
+from dhal_jax.runtime import cache_hits, device_description
 from dhal_jax.training.step import Trainer, TrainState, get_trainer, is_count_metric
 
 
@@ -86,6 +91,10 @@ def _chunk_summary(records: list) -> tuple:
     count = sum(r["episode/count"] for r in records)
     length = sum(r.get("episode/length", 0.0) * r["episode/count"] for r in records)
     return rewards, (length / count if count else None)
+
+
+#: One JSON line per start or resume of a run (``record_launch``).
+LAUNCHES = "launches.jsonl"
 
 
 class TrainingDiverged(RuntimeError):
@@ -234,6 +243,8 @@ def train_loop(trainer, runs: list, ts: TrainState, resumed: bool, stop=None, un
     cfg, log = runs[0].cfg, runs[0].logger
     split = (lambda tree: [tree]) if unstack is None else (lambda tree: unstack(tree, len(runs)))
     it = int(jnp.max(ts.iteration))
+    for r in runs if it < cfg.iterations else ():
+        record_launch(r.logger.path.parent, it)
     rate = RateMeter()
     last_saved = it if resumed else None
     while it < cfg.iterations:
@@ -279,6 +290,17 @@ def train_loop(trainer, runs: list, ts: TrainState, resumed: bool, stop=None, un
     if last_saved != it:
         _save_all(runs, split(ts), it)
     return ts
+
+
+def record_launch(run_dir: Path, iteration: int) -> None:
+    """Append one line to ``run_dir/launches.jsonl`` per start or resume that trains: when, from which
+    iteration, on which devices and with which jax and mujoco (which card trained which
+    iterations of a run cut into pieces)."""
+    line = {"started": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "iteration": iteration, "devices": device_description(), "jax": jax.__version__,
+            "mujoco": metadata.version("mujoco")}
+    with open(run_dir / LAUNCHES, "a") as f:
+        f.write(json.dumps(line) + "\n")
 
 
 def _save_all(runs: list, states: list, iteration: int) -> None:
