@@ -8,7 +8,8 @@ writes into ``--out``: ``rollout.mcap`` (Foxglove log, ``docs/tools.md``), ``rol
 ``fig6_prediction.png`` (predicted vs actual joints, Fig. 6), ``fig10_tsne.png`` (t-SNE of
 the actor's hidden layer, Fig. 10), ``latent_tsne.png`` (t-SNE of the selected mode's latent
 z, coloured by mode and by glide/push phase; not for a policy without a latent), and prints a
-JSON summary: the eval metrics of the episode, ``tsne`` (``plots.separation`` of each map:
+JSON summary: the eval metrics of the episode, ``prediction`` (``plots.prediction_error``:
+the next joint offsets' RMSE beside persistence, Fig. 6), ``tsne`` (``plots.separation`` of each map:
 ``hidden_by_mode``, ``latent_by_mode``, ``latent_by_phase``; the paper's Sec. V-B, Fig. 10)
 and the file paths. Without ``--checkpoint`` it plays the shipped policy in
 ``dhal_jax/assets/policy/``. Scenarios, command and cycle period are those of
@@ -56,9 +57,9 @@ def play(params, learner_config, base_env_config, out_dir, seconds: float = 10.0
     files = {
         "mcap": write_rollout_mcap(out / "rollout.mcap", ep, env.mj_model),
         "fig9": plots.plot_modes(out / "fig9_modes.png", ep["time"], ep["q"], ep["mode"], k),
-        "fig6": plots.plot_prediction(out / "fig6_prediction.png", ep["time"],
-                                      ep["predicted_dynamics"], ep["actual_dynamics"], ep["mode"]),
     }
+    files["fig6"], prediction = plots.plot_prediction(out / "fig6_prediction.png", ep["time"],
+                                                      ep["predicted_dynamics"], ep["actual_dynamics"], ep["mode"])
     tsne = {}
     files["fig10"], tsne["hidden_by_mode"] = plots.plot_tsne(out / "fig10_tsne.png", ep["hidden"], ep["mode"],
                                                              k, seed=seed)
@@ -71,6 +72,7 @@ def play(params, learner_config, base_env_config, out_dir, seconds: float = 10.0
                                              ep["mode"], ep["mode_probs"], cfg.control_dt,
                                              width=width, height=height)
     summary = summarize(initial, rec)
+    summary["prediction"] = prediction
     summary["tsne"] = tsne
     summary["files"] = {name: str(path) for name, path in files.items()}
     return summary

@@ -25,10 +25,30 @@ def test_mode_segments():
 def test_rollout_figures(tmp_path):
     steps = synthetic_rollout(length=60, num_modes=3)
     fig9 = plots.plot_modes(tmp_path / "fig9.png", steps["time"], steps["q"], steps["mode"], 3)
-    fig6 = plots.plot_prediction(tmp_path / "fig6.png", steps["time"], steps["predicted_dynamics"],
-                                 steps["actual_dynamics"], steps["mode"])
+    fig6, error = plots.plot_prediction(tmp_path / "fig6.png", steps["time"], steps["predicted_dynamics"],
+                                        steps["actual_dynamics"], steps["mode"])
     assert _is_png(fig9) and _is_png(fig6)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fig6.png", "fig9.png"]
+    assert error["steps"] == 59 and error["rmse"] >= 0 and error["persistence_rmse"] >= 0
+
+
+def test_prediction_error_against_persistence():
+    """An exact predictor scores 0 beside persistence; predicting 'no change' scores exactly
+    persistence; the front-right leg is the first three joint offsets."""
+    actual = synthetic_rollout(length=40, num_modes=3)["actual_dynamics"]
+    exact = plots.prediction_error(actual, actual)
+    assert exact["rmse"] == 0 and exact["rmse_FR"] == 0 and exact["persistence_rmse"] > 0
+    lagged = np.concatenate([actual[:1], actual[:-1]])            # predicts the current offsets
+    same = plots.prediction_error(lagged, actual)
+    assert same["rmse"] == pytest.approx(same["persistence_rmse"])
+    assert same["rmse_FR"] == pytest.approx(same["persistence_rmse_FR"])
+    assert same["rmse_jumps"] == pytest.approx(same["persistence_rmse_jumps"])
+    assert same["persistence_rmse_jumps"] > same["persistence_rmse"]
+    assert exact["jump_steps"] == 4                                # the tenth of 39 steps that change most
+    dq = actual[:, plots.DQ_SLICE]
+    assert exact["persistence_rmse_FR"] == pytest.approx(float(np.sqrt(np.mean((dq[1:, :3] - dq[:-1, :3]) ** 2))))
+    with pytest.raises(ValueError, match="at least 2 steps"):
+        plots.prediction_error(actual[:1], actual[:1])
 
 
 def _clusters(n_per=50, dim=32, seed=0):

@@ -1,7 +1,8 @@
 """Figures of a rollout and of training (matplotlib, Agg backend, PNG files).
 
 - ``plot_modes``: joint trajectories over a mode-coloured background (paper Fig. 9).
-- ``plot_prediction``: the selected mode's predicted vs the actual joint trajectory (Fig. 6).
+- ``plot_prediction``: the selected mode's predicted vs the actual joint trajectory (Fig. 6),
+  ``prediction_error`` beside persistence.
 - ``plot_tsne``: t-SNE (scikit-learn) of the actor's hidden layer coloured by mode (Fig. 10).
 - ``plot_latent_tsne``: t-SNE of the selected mode's latent, coloured by mode and by phase.
 - ``separation``: how clearly labels separate in such a 2-D map, beside chance (Fig. 10).
@@ -79,8 +80,32 @@ def plot_modes(path, time, q, mode, num_modes: int) -> Path:
     return _save(fig, path)
 
 
-def plot_prediction(path, time, predicted, actual, mode=None) -> Path:
-    """Selected mode's predicted vs actual next joint offsets q - q_default (paper Fig. 6)."""
+def prediction_error(predicted, actual) -> dict:
+    """How well the selected mode predicts the next joint offsets q - q_default over a rollout
+    (paper Sec. V-A, Fig. 6), beside persistence (the next offsets = the current ones, the
+    previous step's actual next frame): RMSE in rad over all 12 joints (``rmse``,
+    ``persistence_rmse``), over the front-right leg the paper plots (``rmse_FR``,
+    ``persistence_rmse_FR``) and over the jumps, the tenth of the steps whose offsets change
+    most (``rmse_jumps``, ``persistence_rmse_jumps``), from the second step on."""
+    pred = np.asarray(predicted, np.float64)[1:, DQ_SLICE]
+    act = np.asarray(actual, np.float64)[:, DQ_SLICE]
+    if len(act) < 2:
+        raise ValueError(f"the prediction error needs at least 2 steps, got {len(act)}")
+    now, nxt = act[:-1], act[1:]
+    rmse = lambda a, b: float(np.sqrt(np.mean((a - b) ** 2)))
+    fr = slice(0, 3)           # robot.JOINT_NAMES starts with the FR leg's hip, thigh, calf
+    change = np.linalg.norm(nxt - now, axis=1)
+    jumps = change >= np.quantile(change, 0.9)
+    return {"rmse": rmse(pred, nxt), "persistence_rmse": rmse(now, nxt),
+            "rmse_FR": rmse(pred[:, fr], nxt[:, fr]), "persistence_rmse_FR": rmse(now[:, fr], nxt[:, fr]),
+            "rmse_jumps": rmse(pred[jumps], nxt[jumps]), "persistence_rmse_jumps": rmse(now[jumps], nxt[jumps]),
+            "steps": len(nxt), "jump_steps": int(jumps.sum())}
+
+
+def plot_prediction(path, time, predicted, actual, mode=None) -> tuple:
+    """Selected mode's predicted vs actual next joint offsets q - q_default (paper Fig. 6),
+    with ``prediction_error`` in the title. Returns ``(path, prediction_error)``."""
+    error = prediction_error(predicted, actual)
     time = np.asarray(time)
     pred = np.asarray(predicted)[:, DQ_SLICE]
     act = np.asarray(actual)[:, DQ_SLICE]
@@ -94,9 +119,9 @@ def plot_prediction(path, time, predicted, actual, mode=None) -> Path:
     axes[0, 0].legend(fontsize=8)
     for ax in axes[-1]:
         ax.set_xlabel("time (s)")
-    rmse = float(np.sqrt(np.mean((pred - act) ** 2)))
-    fig.suptitle(f"Predicted vs actual next joint offset (cf. paper Fig. 6), RMSE {rmse:.4f} rad")
-    return _save(fig, path)
+    fig.suptitle(f"Predicted vs actual next joint offset (cf. paper Fig. 6): RMSE {error['rmse']:.4f} rad, "
+                 f"persistence {error['persistence_rmse']:.4f} rad")
+    return _save(fig, path), error
 
 
 def tsne_embedding(x, perplexity: float = 30.0, seed: int = 0) -> np.ndarray:
