@@ -160,9 +160,7 @@ def separation(embedding, labels, k: int = 10) -> dict:
                          f"got {emb.shape} and {labels.shape}")
     n = len(emb)
     k = int(min(k, n - 1))
-    _, idx = NearestNeighbors(n_neighbors=k + 1).fit(emb).kneighbors(emb)
-    # drop each point itself (also where duplicates make it not come first)
-    neighbours = np.array([[j for j in row if j != i][:k] for i, row in enumerate(idx)])
+    _, neighbours = NearestNeighbors(n_neighbors=k).fit(emb).kneighbors()    # each point itself left out
     agreement = float(np.mean(labels[neighbours] == labels[:, None]))
     counts = np.unique(labels, return_counts=True)[1]
     chance = float(np.sum(counts * (counts - 1)) / (n * (n - 1)))
