@@ -24,7 +24,9 @@ least one full board-down and board-up cycle, more than 5 m travelled, no failur
 termination, no detachment from the board and no abrupt motion (``dhal_jax.criteria``: board
 tipped, wheels off the ground, board lifted, trunk far from the deck, robot off the board;
 trunk angular-velocity and acceleration spikes). ``summarize`` aggregates a scenario:
-success_rate, episodes, mean_distance, glide_feet_on_board_frac (share of glide-phase steps
+success_rate, success_ci95 (its 95 % Wilson interval, ``dhal_jax.stats``), outcomes (each
+episode's success as a "1"/"0" string in episode order: the same ``--seed`` starts the same
+episodes, so two evaluations pair up), episodes, mean_distance, glide_feet_on_board_frac (share of glide-phase steps
 with >= 3 feet on the board), push_vel_tracking_error (mean |v_xy - command| in push phase,
 m/s), push_foot_off_board_frac (share of push-phase steps with FR or RR off the deck: how
 often it pushes), falls, fall_causes (falls per cause, ``FALL_CAUSES``: the termination
@@ -45,7 +47,7 @@ import time
 import jax
 import numpy as np
 
-from dhal_jax import criteria
+from dhal_jax import criteria, stats
 from dhal_jax.cli import (DEFAULT_COMMAND, base_parser, json_main, load_skateboard_policy, parse_command,
                           parse_env_overrides)
 from dhal_jax.config_utils import check, replace_checked
@@ -182,6 +184,8 @@ def summarize(initial: dict, rec: dict) -> dict:
     glide_hits, push_hits = (glide & in_glide).sum(), (push & ~in_glide).sum()
     return {
         "success_rate": float(ep["success"].mean()),
+        "success_ci95": list(stats.wilson(int(ep["success"].sum()), len(ep["success"]))),
+        "outcomes": "".join("1" if s else "0" for s in ep["success"]),
         "episodes": int(len(ep["success"])),
         "mean_distance": float(ep["distance"].mean()),
         "glide_feet_on_board_frac": _ratio((glide & feet_on).sum(), glide.sum()),

@@ -26,6 +26,7 @@ def test_ideal_episode_succeeds():
     initial, rec = ideal_episode()
     s = ev.summarize(initial, rec)
     assert s["success_rate"] == 1.0 and s["falls"] == 0 and s["episodes"] == 1
+    assert s["outcomes"] == "1" and s["success_ci95"][0] < 1.0 == s["success_ci95"][1]
     assert s["fall_causes"] == dict.fromkeys(ev.FALL_CAUSES, 0)
     assert s["mean_board_cycles"] == 1.0
     np.testing.assert_allclose(s["mean_distance"], 6.0 * 199 / 200, rtol=1e-5)   # last step is the reset
@@ -43,6 +44,15 @@ def test_ideal_episode_succeeds():
 def _failed(initial, rec) -> set:
     """The success conditions that the one episode of ``rec`` fails."""
     return {c for c, n in ev.summarize(initial, rec)["failed_conditions"].items() if n}
+
+
+def test_outcomes_keep_the_episode_order():
+    (i_ok, r_ok), (i_short, r_short) = ideal_episode(), ideal_episode(distance=4.0)
+    initial = {k: np.concatenate([i_short[k], i_ok[k]]) for k in i_ok}
+    rec = {k: np.concatenate([r_short[k], r_ok[k]]) for k in r_ok}
+    s = ev.summarize(initial, rec)
+    assert s["outcomes"] == "01" and s["success_rate"] == 0.5
+    assert s["success_ci95"][0] < 0.5 < s["success_ci95"][1]
 
 
 def test_each_success_condition_is_required():

@@ -1,0 +1,119 @@
+"""Two evaluations side by side, scenario by scenario, with how sure each difference is.
+
+    python -m dhal_jax.experiments.compare BASE.json VARIANT.json [--tolerance 3] \\
+        [--labels "as trained,ls 2"] [--out compare.json]
+
+BASE and VARIANT are ``dhal_jax.eval`` (or ``sim2sim``) JSON files: the same policy in two
+worlds, or two policies in the same scenarios. Per scenario both success rates, the
+difference VARIANT - BASE in points with its 95 % interval (``stats.difference``), and:
+
+- ``within_tolerance``: the rule "stays within ``--tolerance`` points" on the estimates;
+- ``verdict``: ``equivalent`` when the whole interval lies within +-tolerance, ``different``
+  when it lies wholly outside, else ``undecided``, with the episodes per evaluation that would
+  resolve +-tolerance (``episodes_needed``);
+- ``paired``: when both files carry per-episode ``outcomes`` from the same seed, the
+  episodes only BASE won and only VARIANT won, and the exact McNemar p-value.
+
+Prints a markdown table; ``--out`` also writes the JSON. Bad input prints one ``error: ...``
+line and exits with status 2.
+"""
+
+import json
+import sys
+
+from dhal_jax import stats
+from dhal_jax.cli import print_error
+from dhal_jax.config_utils import ConfigError, OneLineParser, check
+from dhal_jax.eval import SCENARIOS
+from dhal_jax.experiments.eval_table import load_results
+from dhal_jax.io.files import check_writable, write_text_atomic
+
+#: Points within which two success rates count as the same (the speed issue's rule).
+TOLERANCE = 3.0
+
+
+def _count(summary: dict) -> tuple:
+    n = int(summary["episodes"])
+    return int(round(summary["success_rate"] * n)), n
+
+
+def verdict(low: float, high: float, tolerance: float) -> str:
+    """``equivalent``, ``different`` or ``undecided`` for a difference interval (points)."""
+    if -tolerance <= low and high <= tolerance:
+        return "equivalent"
+    if high < -tolerance or low > tolerance:
+        return "different"
+    return "undecided"
+
+
+def compare_scenario(base: dict, variant: dict, tolerance: float) -> dict:
+    """The comparison of one scenario's two summaries (module docstring)."""
+    (k_a, n_a), (k_b, n_b) = _count(base), _count(variant)
+    d, low, high = (100.0 * x for x in stats.difference(k_a, n_a, k_b, n_b))
+    row = {"base": k_a / n_a, "variant": k_b / n_b, "episodes": [n_a, n_b],
+           "difference_points": d, "ci95_points": [low, high],
+           "within_tolerance": abs(d) <= tolerance, "verdict": verdict(low, high, tolerance)}
+    if row["verdict"] == "undecided":
+        row["episodes_needed"] = stats.episodes_for((k_a + k_b) / (n_a + n_b), tolerance / 100.0)
+    a, b = base.get("outcomes"), variant.get("outcomes")
+    if isinstance(a, str) and isinstance(b, str) and len(a) == len(b):
+        row["paired"] = stats.mcnemar(a, b)
+    return row
+
+
+def compare(base: dict, variant: dict, tolerance: float = TOLERANCE) -> dict:
+    """Every scenario of both results, in ``SCENARIOS`` order; ConfigError if none is shared."""
+    shared = [s for s in SCENARIOS if s in base and s in variant]
+    check(bool(shared), f"the two results share no scenario (base: {', '.join(base)}; "
+                        f"variant: {', '.join(variant)})")
+    rows = {s: compare_scenario(base[s], variant[s], tolerance) for s in shared}
+    return {"tolerance_points": tolerance, "scenarios": rows,
+            "all_within_tolerance": all(r["within_tolerance"] for r in rows.values()),
+            "all_equivalent": all(r["verdict"] == "equivalent" for r in rows.values())}
+
+
+def _paired_cell(row: dict) -> str:
+    p = row.get("paired")
+    return "-" if p is None else f"{p['only_a']} / {p['only_b']} (p = {p['p_value']:.2f})"
+
+
+def markdown_table(result: dict, labels=("base", "variant")) -> str:
+    tol = result["tolerance_points"]
+    head = ["scenario", labels[0], labels[1], "difference (95 % interval)", f"within {tol:g} points",
+            "verdict", f"episodes won only by {labels[0]} / {labels[1]}"]
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for s, r in result["scenarios"].items():
+        low, high = r["ci95_points"]
+        v = r["verdict"] + (f" (~{r['episodes_needed']} episodes each)" if "episodes_needed" in r else "")
+        lines.append(f"| {s} | {r['base']:.0%} | {r['variant']:.0%} | {r['difference_points']:+.0f} "
+                     f"({low:+.1f}, {high:+.1f}) | {'yes' if r['within_tolerance'] else 'no'} | {v} | "
+                     f"{_paired_cell(r)} |".replace("%", " %"))
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = OneLineParser(prog="python -m dhal_jax.experiments.compare", description=__doc__.split("\n")[0])
+    p.add_argument("base", help="eval JSON of the baseline")
+    p.add_argument("variant", help="eval JSON of the variant")
+    p.add_argument("--tolerance", type=float, default=TOLERANCE, help="points (default 3)")
+    p.add_argument("--labels", default="base,variant", help="names of the two columns")
+    p.add_argument("--out", default=None, help="also write the comparison as JSON here")
+    try:
+        args = p.parse_args(argv)
+        check(args.tolerance > 0, f"--tolerance must be > 0 points, got {args.tolerance:g}")
+        labels = tuple(args.labels.split(","))
+        check(len(labels) == 2, f"--labels must be two names separated by a comma, got {args.labels!r}")
+        if args.out:
+            check_writable(args.out)
+        result = compare(load_results(args.base), load_results(args.variant), args.tolerance)
+    except ConfigError as err:
+        return print_error(err)
+    result["files"] = {"base": args.base, "variant": args.variant}
+    print(markdown_table(result, labels))
+    if args.out:
+        write_text_atomic(args.out, json.dumps(result, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
