@@ -12,8 +12,9 @@ finished scenario's evaluation (``eval/<scenario>.json``) is kept, and a piece c
 ``--train-seconds`` stops with a checkpoint (the trainer's graceful SIGINT). When training is
 done it evaluates each scenario (``python -m dhal_jax.eval --episodes 100 --seed 0``, the
 paper's success definition, Sec. V), draws the reward-group curves
-(``training_curves.png``) and writes ``results.json``: per-scenario success beside the
-paper's real-robot row (Table III), the recipe's targets and whether each is met, trainer
+(``training_curves.png``) and writes ``results.json``: per-scenario success (with its 95 %
+interval) beside the paper's real-robot row (Table III), the recipe's targets and whether
+each is met, trainer
 wall clock summed over every piece (compiles included), env steps, the cards that trained
 the run (its ``launches.jsonl``) and the card that evaluated it, the date and the command.
 ``key=value`` overrides go to the trainer when the run starts (they are then part of its
@@ -83,7 +84,9 @@ def summary(args, evals: dict) -> dict:
     table = {}
     for s, r in evals.items():
         success = 100.0 * r["success_rate"]
-        table[s] = {"success": success, "target": TARGETS[s], "met": success >= TARGETS[s],
+        ci = r.get("success_ci95")      # None in evaluations written before it was reported
+        table[s] = {"success": success, "success_ci95": ci and [100.0 * x for x in ci],
+                    "target": TARGETS[s], "met": success >= TARGETS[s],
                     "paper_real_robot": PAPER_REAL[s], "mean_distance": r["mean_distance"],
                     "falls": r["falls"], "fall_causes": r["fall_causes"]}
     ceramic = evals.get("ceramic")

@@ -24,6 +24,8 @@ def test_recipe_trains_evaluates_and_resumes(tmp_path):
     assert set(results["scenarios"]) == {"ceramic"}
     ceramic = results["scenarios"]["ceramic"]
     assert ceramic["target"] == 95 and ceramic["paper_real_robot"] == 100
+    low, high = ceramic["success_ci95"]
+    assert low <= ceramic["success"] <= high
     assert ceramic["met"] == (ceramic["success"] >= 95)
     assert results["all_met"] is False            # two iterations do not ride
     assert (run / "training_curves.png").is_file() and (run / "eval" / "ceramic.json").is_file()
