@@ -14,9 +14,9 @@ done it evaluates each scenario (``python -m dhal_jax.eval --episodes 100 --seed
 paper's success definition, Sec. V), draws the reward-group curves
 (``training_curves.png``) and writes ``results.json``: per-scenario success (with its 95 %
 interval) beside the paper's real-robot row (Table III), the recipe's targets and whether
-each is met, trainer
-wall clock summed over every piece (compiles included), env steps, the cards that trained
-the run (its ``launches.jsonl``) and the card that evaluated it, the date and the command.
+each is met, trainer wall clock summed over every piece (compiles included), env steps, the
+cards that trained the run (its ``launches.jsonl``) and the card that evaluated it, the date
+and the command.
 ``key=value`` overrides go to the trainer when the run starts (they are then part of its
 ``config.json``; a resume takes the saved config).
 """
