@@ -36,7 +36,7 @@ detachments and detachment_causes, abrupt_motions and abrupt_causes (episodes pe
 mode_alignment (share of glide-phase steps in the dominant glide mode plus
 push-phase steps outside it; also per phase), glide_mode_by_support (share of steps in the
 dominant glide mode per support state of the right feet, ``support_states``) and mean board
-cycles. Bad input prints one ``error: ...`` line and exits with status 2.
+cycles; the command line adds the ``seed``. Bad input prints one ``error: ...`` line and exits with status 2.
 """
 
 import argparse
@@ -254,8 +254,8 @@ def evaluate_scenarios(args, evaluate_fn) -> dict:
     results = {}
     for s in scenarios:     # progress on stderr: a CPU evaluation takes minutes per scenario
         start = time.perf_counter()
-        results[s] = evaluate_fn(policy.params, policy.learner_config, policy.env_config, s,
-                                 args.episodes, args.seed, args.seconds, args.cycle_period, command)
+        results[s] = {**evaluate_fn(policy.params, policy.learner_config, policy.env_config, s, args.episodes,
+                                    args.seed, args.seconds, args.cycle_period, command), "seed": args.seed}
         print(f"{s}: {args.episodes} episodes in {time.perf_counter() - start:.0f} s, "
               f"success {results[s]['success_rate']:.2f}, mean distance {results[s]['mean_distance']:.1f} m",
               file=sys.stderr, flush=True)

@@ -52,8 +52,8 @@ def test_verdicts():
     assert cmp.verdict(-10.0, 2.0, 3.0) == "undecided"
 
 
-def _summary(rate, n, outcomes=None):
-    s = {"success_rate": rate, "episodes": n}
+def _summary(rate, n, outcomes=None, seed=0):
+    s = {"success_rate": rate, "episodes": n, "seed": seed}
     return s if outcomes is None else {**s, "outcomes": outcomes}
 
 
@@ -72,6 +72,14 @@ def test_compare_pairs_outcomes_of_the_same_episodes():
     row = cmp.compare_scenario(_summary(0.75, 4, "1110"), _summary(0.5, 4, "1001"), 3.0)
     assert row["paired"] == {"only_a": 2, "only_b": 1, "p_value": 1.0}
     assert "paired" not in cmp.compare_scenario(_summary(0.75, 4, "1110"), _summary(0.5, 4), 3.0)
+    other_seed = _summary(0.5, 4, "1001", seed=1)
+    assert "paired" not in cmp.compare_scenario(_summary(0.75, 4, "1110"), other_seed, 3.0)
+    in_c = {**_summary(0.5, 4, "1001"), "simulator": "mujoco (C)"}
+    assert "paired" not in cmp.compare_scenario(_summary(0.75, 4, "1110"), in_c, 3.0)
+
+
+def test_three_points_apart_is_within_three_points():
+    assert cmp.compare_scenario(_summary(0.77, 100), _summary(0.80, 100), 3.0)["within_tolerance"]
 
 
 def _write(path, results):

@@ -164,6 +164,7 @@ def test_cli_writes_json(policy, tmp_path, capsys):
     assert captured.err.startswith("ceramic: 1 episodes in ")          # progress per scenario
     assert json.loads(out.read_text()) == printed
     assert set(printed) == {"ceramic"} and KEYS <= set(printed["ceramic"])
+    assert printed["ceramic"]["seed"] == 0 and len(printed["ceramic"]["outcomes"]) == 1
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -229,8 +230,9 @@ def test_sim2sim_agrees_with_mjx_eval(policy, tmp_path, capsys):
     assert abs(c["mean_distance"] - mjx["mean_distance"]) < 0.05
     run = save_fake_checkpoint(tmp_path / "run", params, cfg)
     assert sim2sim.main(["--checkpoint", str(run), "--scenario", "ceramic", "--episodes", "1",
-                         "--seconds", "0.2"]) == 0
-    assert "ceramic" in json.loads(capsys.readouterr().out)
+                         "--seconds", "0.2", "--seed", "3"]) == 0
+    c_cli = json.loads(capsys.readouterr().out)["ceramic"]
+    assert c_cli["seed"] == 3 and c_cli["simulator"].startswith("mujoco")
     assert sim2sim.main(["--checkpoint", str(run), "--scenario", "moon"]) == 2
     capsys.readouterr()
     for n in ("0", "-1"):        # used to end in a traceback (no episode to stack)

@@ -11,8 +11,9 @@ difference VARIANT - BASE in points with its 95 % interval (``stats.difference``
 - ``verdict``: ``equivalent`` when the whole interval lies within +-tolerance, ``different``
   when it lies wholly outside, else ``undecided``, with the episodes per evaluation that would
   resolve +-tolerance (``episodes_needed``);
-- ``paired``: when both files carry per-episode ``outcomes`` from the same seed, the
-  episodes only BASE won and only VARIANT won, and the exact McNemar p-value.
+- ``paired``: when both files carry per-episode ``outcomes`` of the same seed and simulator
+  (the same episodes), the episodes only BASE won and only VARIANT won, and the exact
+  McNemar p-value.
 
 Prints a markdown table; ``--out`` also writes the JSON. Bad input prints one ``error: ...``
 line and exits with status 2.
@@ -46,18 +47,27 @@ def verdict(low: float, high: float, tolerance: float) -> str:
     return "undecided"
 
 
+def paired(base: dict, variant: dict) -> bool:
+    """Whether two summaries ran the same episodes: per-episode outcomes of equal length,
+    the same seed and the same simulator (MJX or C MuJoCo)."""
+    a, b = base.get("outcomes"), variant.get("outcomes")
+    return (isinstance(a, str) and isinstance(b, str) and len(a) == len(b)
+            and base.get("seed") is not None and base.get("seed") == variant.get("seed")
+            and base.get("simulator") == variant.get("simulator"))
+
+
 def compare_scenario(base: dict, variant: dict, tolerance: float) -> dict:
     """The comparison of one scenario's two summaries (module docstring)."""
     (k_a, n_a), (k_b, n_b) = _count(base), _count(variant)
     d, low, high = (100.0 * x for x in stats.difference(k_a, n_a, k_b, n_b))
     row = {"base": k_a / n_a, "variant": k_b / n_b, "episodes": [n_a, n_b],
            "difference_points": d, "ci95_points": [low, high],
-           "within_tolerance": abs(d) <= tolerance, "verdict": verdict(low, high, tolerance)}
+           "within_tolerance": abs(d) <= tolerance + 1e-9,      # 80 % - 77 % is 3 points
+           "verdict": verdict(low, high, tolerance)}
     if row["verdict"] == "undecided":
         row["episodes_needed"] = stats.episodes_for((k_a + k_b) / (n_a + n_b), tolerance / 100.0)
-    a, b = base.get("outcomes"), variant.get("outcomes")
-    if isinstance(a, str) and isinstance(b, str) and len(a) == len(b):
-        row["paired"] = stats.mcnemar(a, b)
+    if paired(base, variant):
+        row["paired"] = stats.mcnemar(base["outcomes"], variant["outcomes"])
     return row
 
 
