@@ -265,7 +265,7 @@ def add_profile_parser(sub) -> None:
                    help="keep the profiler trace here (default: a temporary directory, removed)")
 
 
-def _cost(fn, *args) -> dict:
+def cost_analysis(fn, *args) -> dict:
     """XLA's cost analysis of ``jit(fn)`` for abstract ``args``: GFLOP and GB accessed."""
     cost = jax.jit(fn).lower(*args).compile().cost_analysis()
     cost = cost[0] if isinstance(cost, list) else cost
@@ -308,12 +308,12 @@ def bench_cost(args) -> dict:
 
     cfg, lcfg, ls, mb, obs = _learner_inputs(args.preset, args.overrides, concrete=False)
     key = jax.random.PRNGKey(0)
-    ppo = _cost(lambda p, b: jax.grad(ppo_loss, has_aux=True)(p, b, lcfg), ls.params, mb)
-    dynamics = _cost(lambda p, b, k: jax.grad(dynamics_loss, has_aux=True)(
+    ppo = cost_analysis(lambda p, b: jax.grad(ppo_loss, has_aux=True)(p, b, lcfg), ls.params, mb)
+    dynamics = cost_analysis(lambda p, b, k: jax.grad(dynamics_loss, has_aux=True)(
         p, b.obs["actor"], b.next_dynamics, k, lcfg), ls.params, mb, key)
-    step = _cost(lambda s, b, k: minibatch_step((s.params, s.opt_state, s.lr), (b, k), lcfg, None),
+    step = cost_analysis(lambda s, b, k: minibatch_step((s.params, s.opt_state, s.lr), (b, k), lcfg, None),
                  ls, mb, key)
-    act = _cost(lambda p, o, k: L.act(p, o, k, lcfg), ls.params, obs(cfg.num_envs), key)
+    act = cost_analysis(lambda p, o, k: L.act(p, o, k, lcfg), ls.params, obs(cfg.num_envs), key)
     steps = lcfg.num_epochs * lcfg.num_minibatches
     return {"benchmark": "cost", "preset": cfg.preset, "num_envs": cfg.num_envs, "num_steps": cfg.num_steps,
             "minibatch": mb.advantage.shape[0], "minibatch_steps": steps, "backend": jax.default_backend(),

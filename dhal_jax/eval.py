@@ -26,8 +26,8 @@ tipped, wheels off the ground, board lifted, trunk far from the deck, robot off 
 trunk angular-velocity and acceleration spikes). ``summarize`` aggregates a scenario:
 success_rate, success_ci95 (its 95 % Wilson interval, ``dhal_jax.stats``), outcomes (each
 episode's success as a "1"/"0" string in episode order: the same ``--seed`` starts the same
-episodes, so two evaluations pair up), episodes, mean_distance, glide_feet_on_board_frac (share of glide-phase steps
-with >= 3 feet on the board), push_vel_tracking_error (mean |v_xy - command| in push phase,
+episodes, so two evaluations pair up), episodes, mean_distance, glide_feet_on_board_frac
+(share of glide-phase steps with >= 3 feet on the board), push_vel_tracking_error (mean |v_xy - command| in push phase,
 m/s), push_foot_off_board_frac (share of push-phase steps with FR or RR off the deck: how
 often it pushes), falls, fall_causes (falls per cause, ``FALL_CAUSES``: the termination
 conditions of ``envs.termination`` and a physics fault; one fall can have several),
@@ -36,7 +36,8 @@ detachments and detachment_causes, abrupt_motions and abrupt_causes (episodes pe
 mode_alignment (share of glide-phase steps in the dominant glide mode plus
 push-phase steps outside it; also per phase), glide_mode_by_support (share of steps in the
 dominant glide mode per support state of the right feet, ``support_states``) and mean board
-cycles; the command line adds the ``seed``. Bad input prints one ``error: ...`` line and exits with status 2.
+cycles; the command line adds the ``seed``. Bad input prints one ``error: ...`` line and
+exits with status 2.
 """
 
 import argparse

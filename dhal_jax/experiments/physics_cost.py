@@ -24,6 +24,7 @@ import sys
 import jax
 import jax.numpy as jnp
 
+from dhal_jax.bench import cost_analysis
 from dhal_jax.cli import json_main, parse_env_overrides
 from dhal_jax.config_utils import OneLineParser, check
 from dhal_jax.envs.config import EnvConfig
@@ -35,10 +36,8 @@ BATCH = 64
 
 
 def _per_env(fn, data) -> dict:
-    cost = jax.jit(jax.vmap(fn)).lower(jax.tree.map(lambda x: jnp.stack([x] * BATCH), data)).compile()
-    cost = cost.cost_analysis()
-    cost = cost[0] if isinstance(cost, list) else cost
-    return {"mflop": cost.get("flops", 0.0) / BATCH / 1e6, "mbytes": cost.get("bytes accessed", 0.0) / BATCH / 1e6}
+    cost = cost_analysis(jax.vmap(fn), jax.tree.map(lambda x: jnp.stack([x] * BATCH), data))
+    return {"mflop": cost["gflop"] * 1e3 / BATCH, "mbytes": cost["gbytes"] * 1e3 / BATCH}
 
 
 def step_cost(cfg: EnvConfig) -> dict:
