@@ -52,6 +52,7 @@ from dhal_jax.config_utils import ConfigError, OneLineParser, check, fields_dict
 from dhal_jax.envs import make, robot
 from dhal_jax.envs.batching import vmap_envs
 from dhal_jax.runtime import configure_process
+from dhal_jax.xla_cost import cost_analysis
 
 
 def _platform() -> dict:
@@ -263,13 +264,6 @@ def add_profile_parser(sub) -> None:
     p = _add_chunk_parser(sub, "profile", "device time per named scope of a training chunk", 2, bench_profile)
     p.add_argument("--trace-dir", default=None,
                    help="keep the profiler trace here (default: a temporary directory, removed)")
-
-
-def cost_analysis(fn, *args) -> dict:
-    """XLA's cost analysis of ``jit(fn)`` for abstract ``args``: GFLOP and GB accessed."""
-    cost = jax.jit(fn).lower(*args).compile().cost_analysis()
-    cost = cost[0] if isinstance(cost, list) else cost
-    return {"gflop": cost.get("flops", 0.0) / 1e9, "gbytes": cost.get("bytes accessed", 0.0) / 1e9}
 
 
 def _learner_inputs(preset: str, overrides: list, concrete: bool):

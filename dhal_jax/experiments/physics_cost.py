@@ -24,12 +24,12 @@ import sys
 import jax
 import jax.numpy as jnp
 
-from dhal_jax.bench import cost_analysis
 from dhal_jax.cli import json_main, parse_env_overrides
 from dhal_jax.config_utils import OneLineParser, check
 from dhal_jax.envs.config import EnvConfig
 from dhal_jax.envs.mjx_quiet import mjx
 from dhal_jax.envs.sim import load_scene
+from dhal_jax.xla_cost import cost_analysis
 
 #: Envs per batched call; the counts are divided by it.
 BATCH = 64
