@@ -306,7 +306,7 @@ def bench_cost(args) -> dict:
     dynamics = cost_analysis(lambda p, b, k: jax.grad(dynamics_loss, has_aux=True)(
         p, b.obs["actor"], b.next_dynamics, k, lcfg), ls.params, mb, key)
     step = cost_analysis(lambda s, b, k: minibatch_step((s.params, s.opt_state, s.lr), (b, k), lcfg, None),
-                 ls, mb, key)
+                         ls, mb, key)
     act = cost_analysis(lambda p, o, k: L.act(p, o, k, lcfg), ls.params, obs(cfg.num_envs), key)
     steps = lcfg.num_epochs * lcfg.num_minibatches
     return {"benchmark": "cost", "preset": cfg.preset, "num_envs": cfg.num_envs, "num_steps": cfg.num_steps,

@@ -27,8 +27,8 @@ trunk angular-velocity and acceleration spikes). ``summarize`` aggregates a scen
 success_rate, success_ci95 (its 95 % Wilson interval, ``dhal_jax.stats``), outcomes (each
 episode's success as a "1"/"0" string in episode order: the same ``--seed`` starts the same
 episodes, so two evaluations pair up), episodes, mean_distance, glide_feet_on_board_frac
-(share of glide-phase steps with >= 3 feet on the board), push_vel_tracking_error (mean |v_xy - command| in push phase,
-m/s), push_foot_off_board_frac (share of push-phase steps with FR or RR off the deck: how
+(share of glide-phase steps with >= 3 feet on the board), push_vel_tracking_error (mean
+|v_xy - command| in push phase, m/s), push_foot_off_board_frac (share of push-phase steps with FR or RR off the deck: how
 often it pushes), falls, fall_causes (falls per cause, ``FALL_CAUSES``: the termination
 conditions of ``envs.termination`` and a physics fault; one fall can have several),
 detachments and detachment_causes, abrupt_motions and abrupt_causes (episodes per
