@@ -27,6 +27,7 @@ running novelty moments are ``LearnerState.curiosity``). Without an automaton
 """
 
 import dataclasses
+import functools
 from typing import Optional
 
 import jax
@@ -247,8 +248,14 @@ def check_obs_spec(obs_spec: ObsSpec, cfg: LearnerConfig) -> None:
 
 
 def init_learner(key: jax.Array, obs_spec: ObsSpec, cfg: LearnerConfig) -> LearnerState:
-    """Initialise networks and the optimisers in use for an env with ``obs_spec``."""
+    """Initialise networks and the optimisers in use for an env with ``obs_spec``: one
+    compiled program (op by op, the initialisers would each compile a small one)."""
     check_obs_spec(obs_spec, cfg)
+    return _init_learner(key, obs_spec, cfg)
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def _init_learner(key: jax.Array, obs_spec: ObsSpec, cfg: LearnerConfig) -> LearnerState:
     history = jnp.zeros((1, obs_spec.history, obs_spec.frame), jnp.float32)
     critic = jnp.zeros((1, obs_spec.critic), jnp.float32)
     variables = DHALNetwork(obs_spec, cfg).init(key, history, critic)
