@@ -7,7 +7,9 @@ import sys
 from pathlib import Path
 
 SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "recipe.py"
-TINY = ["--preset", "smoke", "--episodes", "1", "--seconds", "1.0", "--scenarios", "ceramic", "iterations=2"]
+# the training shape of tests/test_kill.py: its compiled chunk comes from the persistent cache
+TINY = ["--preset", "smoke", "--episodes", "1", "--seconds", "1.0", "--scenarios", "ceramic", "iterations=2",
+        "num_envs=4", "num_steps=4", "chunk=2"]
 
 
 def recipe(*args):
@@ -20,7 +22,7 @@ def test_recipe_trains_evaluates_and_resumes(tmp_path):
     assert first.returncode == 0, first.stderr[-2000:]
     results = json.loads((run / "results.json").read_text())
     assert results["preset"] == "smoke" and results["iterations"] == 2
-    assert results["env_steps"] == 2 * 8 * 24
+    assert results["env_steps"] == 2 * 4 * 4
     assert set(results["scenarios"]) == {"ceramic"}
     ceramic = results["scenarios"]["ceramic"]
     assert ceramic["target"] == 95 and ceramic["paper_real_robot"] == 100
