@@ -1,9 +1,10 @@
 """The notebooks run end to end on the CPU at tiny sizes (DHAL_NOTEBOOK_FAST=1).
 
-The quickstart plays the shipped policy and trains a 2-iteration smoke run; the Colab
+The quickstart plays the shipped policy and trains a 4-iteration smoke run; the Colab
 notebook (its install, Drive, TensorBoard and download steps skip outside Colab) then
-resumes a copy of that run to 3 iterations, evaluates and plays it. Same sizes, same
-compile cache (conftest): the second notebook loads the training chunk instead of compiling.
+resumes a copy of that run to 6 iterations, evaluates and plays it. Both train at
+tests/test_kill.py's shape (4 envs x 4 steps, 2-iteration chunks) and share the compile
+cache (conftest), so their training chunk is loaded rather than compiled.
 """
 
 import json
@@ -84,14 +85,14 @@ def test_quickstart_plays_the_shipped_policy_and_trains(quickstart):
     for name in PLAY_FILES:
         assert (out / "shipped" / name).stat().st_size > 0
     run = out / "run"
-    assert iterations(run) == [0, 1]
+    assert iterations(run) == [0, 1, 2, 3]
     assert (run / "training_curves.png").stat().st_size > 0 and (run / "checkpoints").is_dir()
     kinds = {k for o in outputs(nb) for k in o.get("data", {})}
     assert {"image/png", "text/html"} <= kinds            # the figures, the video and the live view
     printed = text(nb)
     assert '"success_rate"' in printed
-    assert "[" + "#" * 30 + "] 2/2 iterations" in printed   # the live bar, updated in place to the end
-    assert "compiling a 1-iteration chunk" in printed       # the trainer's lines under the bar
+    assert "[" + "#" * 30 + "] 4/4 iterations" in printed   # the live bar, updated in place to the end
+    assert "compiling a 2-iteration chunk" in printed       # the trainer's lines under the bar
     shown = notebook_run.figures(nb)                        # what `notebook_run --out` writes
     assert len(shown) >= 4 and all(png.startswith(b"\x89PNG") for png in shown.values())
     curves = nb.cells[int(max(shown)[4:6])]                   # the last figure: the training curves
@@ -113,11 +114,11 @@ def test_colab_notebook_resumes_evaluates_and_plays(quickstart, tmp_path):
     nb = execute("colab_gpu.ipynb", DHAL_NOTEBOOK_RUN=run)
     printed = text(nb)
     assert "not on Colab" in printed and f"resuming {run}" in printed
-    assert iterations(run) == [0, 1, 2]
+    assert iterations(run) == list(range(6))
     results = json.loads((run / "eval.json").read_text())
     assert set(results) == {"ceramic"} and results["ceramic"]["episodes"] == 1
     for name in PLAY_FILES:
         assert (run / "play" / name).stat().st_size > 0
     kinds = {k for o in outputs(nb) for k in o.get("data", {})}
     assert {"image/png", "text/html", "text/markdown"} <= kinds   # figures, video, eval table
-    assert "3/3 iterations" in printed
+    assert "6/6 iterations" in printed
