@@ -24,8 +24,8 @@ from dhal_jax.runtime import configure_process  # noqa: E402
 configure_process()
 
 #: at most this many workers, and one per ``WORKER_GIB`` of memory: a worker's compiled programs
-#: grow to about 5.5 GiB over the suite (two workers on 2 cores: 8.5 GiB in use at the peak)
-MAX_WORKERS, WORKER_GIB = 4, 6
+#: grow to 5-7 GiB over the suite (two workers on 2 cores: 12.7 GiB in use at the peak)
+MAX_WORKERS, WORKER_GIB = 4, 7
 
 
 def pytest_xdist_auto_num_workers(config) -> int:
@@ -39,8 +39,8 @@ def pytest_xdist_auto_num_workers(config) -> int:
     return workers if workers > 1 else 0
 
 
-#: the files that take longest with an empty compile cache (minutes on 2 cores, none sharing a
-#: compiled program with another), started first so that none of them is the suite's tail
+#: the files that take longest with an empty compile cache (3 to 7 minutes each on 2 cores),
+#: started first so that none of them is the suite's tail
 LONGEST_FIRST = ("test_parallel.py", "test_experiments.py", "test_kill.py", "test_recipe_preset.py")
 
 
