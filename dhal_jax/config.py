@@ -63,14 +63,15 @@ class TrainConfig:
 
 # The recipe (docs/training.md): the paper's method with the named departures that make
 # one from-scratch run ride - the four push-stance terms (Sec. III-C asks for the stance,
-# the paper's table has no term for it), the automaton's mode-balance term, a wide batch
-# of the same 98,304 steps per iteration, bfloat16 networks, 4 line-search iterations.
+# the paper's table has no term for it), the automaton's mode-balance term from iteration
+# 1250 (on from the start, it kept the policy from finding the stance), a wide batch of the
+# same 98,304 steps per iteration, bfloat16 networks, 4 line-search iterations.
 _RECIPE = dict(env_name="skateboard", num_envs=8192, num_steps=12, iterations=2500,
                chunk=10, checkpoint_every=50,
                env={"solver_ls_iterations": 4,
                     "rewards": {"push_feet_ground": 1.0, "push_stance": 1.0,
                                 "push_feet_distance": 1.8, "push_joint_pos": 1.2}},
-               learner={"mode_balance_coef": 0.1, "compute_dtype": "bfloat16"})
+               learner={"mode_balance_coef": 0.1, "mode_balance_start": 1250, "compute_dtype": "bfloat16"})
 
 #: Presets: TrainConfig fields plus ``env`` / ``learner`` override dicts.
 PRESETS = {

@@ -76,6 +76,7 @@ class LearnerConfig:
     mode_entropy_coef: float = 0.01         # H(p) is minimised
     dynamics_lr: float = 1e-3
     mode_balance_coef: float = 0.0          # not in the paper: + coef x (log K - H(batch-mean p))
+    mode_balance_start: int = 0             # iteration (learner update) from which mode_balance_coef applies
     # --- actor and critics ---
     actor_hidden: tuple = (512, 256, 128)
     critic_hidden: tuple = (512, 256, 128)
@@ -121,6 +122,7 @@ class LearnerConfig:
                      "curiosity_hidden", "encoder_channels", "encoder_kernels", "encoder_strides"):
             check(all(int(v) >= 1 for v in getattr(self, name)), f"{name} entries must be >= 1")
         check(self.mode_balance_coef >= 0, f"mode_balance_coef must be >= 0, got {self.mode_balance_coef}")
+        check(self.mode_balance_start >= 0, f"mode_balance_start must be >= 0, got {self.mode_balance_start}")
         check(self.vae_beta >= 0, f"vae_beta must be >= 0, got {self.vae_beta}")
         check(self.contact_coef >= 0, f"contact_coef must be >= 0, got {self.contact_coef}")
         check(self.dynamics_lr > 0, f"dynamics_lr must be > 0, got {self.dynamics_lr}")

@@ -198,3 +198,21 @@ def test_flat_optimizer_gives_the_same_update(jitted):
     new_flat, _ = jax.jit(lambda s, b, k: update(s, b, k, flat))(ls_flat, batch, jax.random.key(2))
     jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6),
                  new.params.network, new_flat.params.network)
+
+
+def test_mode_balance_turns_on_at_its_start_iteration(jitted):
+    """``mode_balance_start``: before it the update is the one without the term, from it on
+    the term moves the automaton."""
+    jit_update, _ = jitted
+    ls = learner.init_learner(jax.random.key(0), SPEC, CFG)
+    batch = _batch(ls, CFG, jax.random.key(1))
+    late = dataclasses.replace(CFG, mode_balance_coef=1.0, mode_balance_start=3)
+    late_update = jax.jit(lambda s, b, k: update(s, b, k, late))
+    plain, _ = jit_update(ls, batch, jax.random.key(2))
+    before, m_before = late_update(ls, batch, jax.random.key(2))
+    after, m_after = late_update(ls.replace(step=jnp.int32(3)), batch, jax.random.key(2))
+    assert float(m_before["mode_balance_coef"]) == 0.0 and float(m_after["mode_balance_coef"]) == 1.0
+    selector = lambda s: jax.tree.leaves(s.params.network["selector"])
+    for a, b in zip(selector(plain), selector(before)):
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+    assert any(not np.allclose(a, b, rtol=1e-4, atol=1e-6) for a, b in zip(selector(plain), selector(after)))

@@ -18,6 +18,7 @@ def test_the_default_preset_is_the_recipe(capsys):
     assert (rewards["push_feet_ground"], rewards["push_stance"], rewards["push_feet_distance"],
             rewards["push_joint_pos"]) == (1.0, 1.0, 1.8, 1.2)
     assert cfg["learner"]["mode_balance_coef"] == 0.1 and cfg["learner"]["compute_dtype"] == "bfloat16"
+    assert 0 < cfg["learner"]["mode_balance_start"] < cfg["iterations"]    # the stance first, then the modes
     assert cfg["env"]["solver_ls_iterations"] == 4
 
 

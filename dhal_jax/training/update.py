@@ -124,14 +124,16 @@ def ppo_loss(params: Params, mb: Minibatch, cfg: LearnerConfig, axis_name: Optio
 
 
 def dynamics_loss(params: Params, history: jax.Array, target: jax.Array, key: jax.Array, cfg: LearnerConfig,
-                  weight: Optional[jax.Array] = None, axis_name: Optional[str] = None):
+                  weight: Optional[jax.Array] = None, axis_name: Optional[str] = None,
+                  mode_balance: Optional[jax.Array] = None):
     """L_DHA = MSE + contact_coef BCE + vae_beta KL + mode_entropy_coef H(p) (eqs. 8-9), means
     over the samples weighted by ``weight`` (leading shape of ``history``; None: plain means).
 
     The mode is a straight-through categorical sample gating every mode's decoder output
     (eq. 7; each mode decodes a sample of its own latent) and KL, so the automaton learns
     which mode's VAE predicts the next clean frame best. ``mode_balance_coef`` (off in the
-    paper) adds log K - H(batch-mean p), which keeps every mode in use.
+    paper) adds log K - H(batch-mean p), which keeps every mode in use; ``mode_balance``, when
+    given, replaces that coefficient (``update`` passes 0 before ``mode_balance_start``).
     """
     mode_key, z_key = jax.random.split(key)
     logits = apply_network(params, cfg, "mode_logits", history)
@@ -146,7 +148,8 @@ def dynamics_loss(params: Params, history: jax.Array, target: jax.Array, key: ja
     mse, bce, kl, entropy = (losses.weighted_mean(x, w) for x in (mse, bce, kl, entropy))
     loss = mse + cfg.contact_coef * bce + cfg.vae_beta * kl + cfg.mode_entropy_coef * entropy
     if cfg.mode_balance_coef:
-        loss = loss + cfg.mode_balance_coef * mode_imbalance(logits, w)
+        coef = cfg.mode_balance_coef if mode_balance is None else mode_balance
+        loss = loss + coef * mode_imbalance(logits, w)
     usage = losses.weighted_mean(greedy_mode(logits), w, axis=tuple(range(logits.ndim - 1)))
     metrics = {"dynamics/mse": mse, "dynamics/bce": bce, "dynamics/kl": kl, "mode_entropy": entropy}
     for i in range(cfg.num_modes):
@@ -170,12 +173,13 @@ def estimator_loss(params: Params, history: jax.Array, critic: jax.Array, target
     return velocity_mse + recon_mse + cfg.vae_beta * kl, metrics
 
 
-def model_loss(params: Params, mb: "Minibatch", key: jax.Array, cfg: LearnerConfig, axis_name: Optional[str]):
+def model_loss(params: Params, mb: "Minibatch", key: jax.Array, cfg: LearnerConfig, axis_name: Optional[str],
+               mode_balance: Optional[jax.Array] = None):
     """The dynamics optimiser's loss: DreamWaQ's ``estimator_loss`` or the automaton's ``dynamics_loss``."""
     if cfg.actor_input == "dreamwaq":
         return estimator_loss(params, mb.obs["actor"], mb.obs["critic"], mb.next_dynamics, key, cfg, mb.weight,
                               axis_name)
-    return dynamics_loss(params, mb.obs["actor"], mb.next_dynamics, key, cfg, mb.weight, axis_name)
+    return dynamics_loss(params, mb.obs["actor"], mb.next_dynamics, key, cfg, mb.weight, axis_name, mode_balance)
 
 
 def curiosity_loss(params: Params, mb: "Minibatch", cfg: LearnerConfig, axis_name: Optional[str] = None):
@@ -217,9 +221,10 @@ def _apply_updates(network_params: dict, updates: dict) -> dict:
     return out
 
 
-def minibatch_step(carry, mb_and_key, cfg: LearnerConfig, axis_name: Optional[str]):
+def minibatch_step(carry, mb_and_key, cfg: LearnerConfig, axis_name: Optional[str],
+                   mode_balance: Optional[jax.Array] = None):
     """One step of each optimiser in use (PPO, dynamics, curiosity), every gradient taken at
-    the same parameters (module docstring)."""
+    the same parameters (module docstring); ``mode_balance`` as in ``dynamics_loss``."""
     params, opt_state, lr = carry
     mb, key = mb_and_key
     with jax.named_scope("ppo_grad"):
@@ -227,7 +232,8 @@ def minibatch_step(carry, mb_and_key, cfg: LearnerConfig, axis_name: Optional[st
     grads = {"ppo": ppo_grads}
     if "dynamics" in opt_state:
         with jax.named_scope("dynamics_grad"):
-            grads["dynamics"], dyn_metrics = jax.grad(model_loss, has_aux=True)(params, mb, key, cfg, axis_name)
+            grads["dynamics"], dyn_metrics = jax.grad(model_loss, has_aux=True)(params, mb, key, cfg, axis_name,
+                                                                             mode_balance)
         metrics = {**metrics, **dyn_metrics}
     if "curiosity" in opt_state:
         with jax.named_scope("curiosity_grad"):
@@ -296,7 +302,8 @@ def update(ls: LearnerState, batch: Transition, key: jax.Array, cfg: LearnerConf
 
     Pure and jit-able (lax.scan over epochs and minibatches, shuffled from ``key``). Metrics
     are means over all minibatch steps, except ``lr`` (the final learning rate) and the
-    rollout's ``curiosity/novelty`` and ``curiosity/reward`` (``add_curiosity``).
+    rollout's ``curiosity/novelty`` and ``curiosity/reward`` (``add_curiosity``). The mode-balance
+    term is on from update ``mode_balance_start`` (``ls.step`` counts the updates done).
     """
     moments, curiosity_metrics = ls.curiosity, {}
     if cfg.curiosity_coef:
@@ -308,17 +315,20 @@ def update(ls: LearnerState, batch: Transition, key: jax.Array, cfg: LearnerConf
     if m % cfg.num_minibatches:
         raise ValueError(f"batch size {m} (T x N) is not divisible by num_minibatches {cfg.num_minibatches}")
     size = m // cfg.num_minibatches
+    mode_balance = jnp.where(ls.step >= cfg.mode_balance_start, cfg.mode_balance_coef, 0.0)
 
     def epoch(carry, epoch_key):
         perm_key, step_key = jax.random.split(epoch_key)
         perm = jax.random.permutation(perm_key, m)
         mbs = jax.tree.map(lambda x: x[perm].reshape((cfg.num_minibatches, size) + x.shape[1:]), samples)
         keys = jax.random.split(step_key, cfg.num_minibatches)
-        return jax.lax.scan(lambda c, x: minibatch_step(c, x, cfg, axis_name), carry, (mbs, keys))
+        return jax.lax.scan(lambda c, x: minibatch_step(c, x, cfg, axis_name, mode_balance), carry, (mbs, keys))
 
     carry = (ls.params, ls.opt_state, ls.lr)
     (params, opt_state, lr), metrics = jax.lax.scan(epoch, carry, jax.random.split(key, cfg.num_epochs))
     metrics = jax.tree.map(jnp.mean, metrics)
     metrics["lr"] = lr
+    if cfg.mode_balance_coef:
+        metrics["mode_balance_coef"] = mode_balance
     return LearnerState(params, opt_state, lr, ls.step + 1, moments), {**metrics, **curiosity_metrics}
 
