@@ -24,7 +24,10 @@ optimisers) and of the rollout's ``learner.act``; ``python -m dhal_jax.bench cos
 
 profile: device time per named scope (rollout ``act``, ``env_step``/``physics`` and MJX's
 stages, ``ppo_grad``, ``dynamics_grad``, ``optimizer``) of a preset's training chunk, from a
-profiler trace (``dhal_jax.profiling``; on a GPU set ``XLA_FLAGS=--xla_gpu_enable_command_buffer=``).
+profiler trace (``dhal_jax.profiling``). It runs with XLA:GPU's command buffers off
+(``runtime.COMMAND_BUFFER_OFF_FLAG``, unless ``XLA_FLAGS`` sets them), so that the trace shows
+every kernel; its ``iteration_s`` is therefore that of this setting, ``bench train`` times the
+default one.
 ``python -m dhal_jax.bench profile --preset smoke --iterations 1 num_envs=8 num_steps=4``
 (``--trace-dir DIR`` keeps the trace for TensorBoard or Perfetto).
 
@@ -375,7 +378,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    configure_process(compilation_cache=False)   # XLA flags; every compile timed is a real one
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # XLA flags (before parsing: a backend may start there); every compile timed is a real one
+    configure_process(compilation_cache=False, profiling=argv[:1] == ["profile"])
     try:
         args = build_parser().parse_args(argv)
         check(getattr(args, "iterations", 1) >= 1 and getattr(args, "repeats", 1) >= 1

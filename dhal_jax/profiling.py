@@ -13,7 +13,7 @@ Scopes: the trainer's own (``SCOPES``: ``act``, ``env_step``, ``physics``, ``ppo
 collision and constraint stages, which MJX itself does not name.
 
 On a GPU, XLA runs loops as CUDA graphs ("command buffers") whose kernels the profiler does
-not see one by one: set ``XLA_FLAGS=--xla_gpu_enable_command_buffer=`` for a breakdown.
+not see one by one: ``bench profile`` turns them off (``runtime.COMMAND_BUFFER_OFF_FLAG``).
 """
 
 import collections

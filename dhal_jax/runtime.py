@@ -22,6 +22,9 @@ from importlib import metadata
 #: (jax-ml/jax#39257); here: the policy + MJX rollout with >= ~32 envs on CPU never returns.
 #: An empty fusion type turns it off; both pinned jaxlib versions know the flag.
 YNN_OFF_FLAG = "--xla_cpu_experimental_ynn_fusion_type="
+#: XLA:GPU runs loops as CUDA graphs ("command buffers") whose kernels a profiler trace does
+#: not show one by one; an empty command-buffer list turns them off (``bench profile``).
+COMMAND_BUFFER_OFF_FLAG = "--xla_gpu_enable_command_buffer="
 
 
 def jaxlib_version() -> tuple:
@@ -32,11 +35,13 @@ def jaxlib_version() -> tuple:
         return ()
 
 
-def xla_flags(flags: str, version: tuple) -> str:
-    """``flags`` (the current XLA_FLAGS) with ``YNN_OFF_FLAG`` added where ``version`` needs it;
-    a YNN setting of the user's is kept."""
+def xla_flags(flags: str, version: tuple, profiling: bool = False) -> str:
+    """``flags`` (the current XLA_FLAGS) with ``YNN_OFF_FLAG`` added where ``version`` needs it
+    and, when ``profiling``, ``COMMAND_BUFFER_OFF_FLAG``; a setting of the user's is kept."""
     if (0, 10, 2) <= version < (0, 12, 0) and "ynn_fusion_type" not in flags:
-        return f"{flags} {YNN_OFF_FLAG}".strip()
+        flags = f"{flags} {YNN_OFF_FLAG}".strip()
+    if profiling and "xla_gpu_enable_command_buffer" not in flags:
+        flags = f"{flags} {COMMAND_BUFFER_OFF_FLAG}".strip()
     return flags
 
 
@@ -56,13 +61,14 @@ def compilation_cache_dir(environ) -> str:
     return os.path.join(base, "dhal_jax", "xla")
 
 
-def configure_process(compilation_cache: bool = True) -> None:
-    """Set the XLA flags the tools run with (``xla_flags``), on a headless Linux machine
+def configure_process(compilation_cache: bool = True, profiling: bool = False) -> None:
+    """Set the XLA flags the tools run with (``xla_flags``; ``profiling``: kernels one by one
+    in a profiler trace, for ``bench profile``), on a headless Linux machine
     where mujoco is not imported yet ``MUJOCO_GL=egl`` in ``os.environ``, and JAX's
     persistent compilation cache (``compilation_cache_dir``; ``compilation_cache=False``
     turns it off for this process, as the benchmarks do: they time real compiles)."""
     flags = os.environ.get("XLA_FLAGS", "")
-    wanted = xla_flags(flags, jaxlib_version())
+    wanted = xla_flags(flags, jaxlib_version(), profiling)
     if wanted != flags:
         os.environ["XLA_FLAGS"] = wanted
     if headless_gl(os.environ) and "mujoco" not in sys.modules:

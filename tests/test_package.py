@@ -64,6 +64,14 @@ def test_ynn_fusion_is_turned_off_on_affected_jaxlib(version, added):
     assert runtime.xla_flags(mine, version) == mine          # the user's own setting wins
 
 
+def test_profiling_turns_command_buffers_off_unless_the_user_set_them():
+    version = runtime.jaxlib_version()
+    assert runtime.COMMAND_BUFFER_OFF_FLAG not in runtime.xla_flags("", version)
+    assert runtime.COMMAND_BUFFER_OFF_FLAG in runtime.xla_flags("", version, profiling=True).split()
+    mine = "--xla_gpu_enable_command_buffer=FUSION"
+    assert runtime.xla_flags(mine, (), profiling=True) == mine
+
+
 def test_configure_process_adds_the_flag_once(monkeypatch):
     monkeypatch.setattr(runtime, "jaxlib_version", lambda: (0, 10, 2))
     monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")

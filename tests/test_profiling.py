@@ -6,7 +6,7 @@ import tempfile
 import jax
 import jax.numpy as jnp
 
-from dhal_jax import bench, profiling
+from dhal_jax import bench, runtime, profiling
 
 
 def test_scope_label_keeps_the_known_scopes_through_transformations():
@@ -64,9 +64,12 @@ def test_mjx_stage_labels_are_restored():
     assert (smooth.kinematics, collision_driver.collision) == before
 
 
-def test_bench_profile_names_the_trainer_parts(capsys):
+def test_bench_profile_names_the_trainer_parts(capsys, monkeypatch):
+    """It also turns XLA:GPU's command buffers off, whose kernels a trace does not show."""
+    monkeypatch.setenv("XLA_FLAGS", "")
     assert bench.main(["profile", "--preset", "toy", "--iterations", "1"]) == 0
     result = json.loads(capsys.readouterr().out)
+    assert runtime.COMMAND_BUFFER_OFF_FLAG in result["xla_flags"].split()
     assert result["iteration_s"] > 0 and result["kernel_s_per_iteration"] > 0
     for scope in ("act", "env_step", "ppo_grad", "dynamics_grad", "optimizer"):
         assert result["scopes"][scope]["s"] > 0, scope
