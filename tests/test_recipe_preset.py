@@ -30,10 +30,11 @@ def test_the_recipe_departs_from_the_paper_only_in_named_fields():
     assert recipe.learner.num_modes == paper.learner.num_modes == 3
 
 
-def test_the_recipe_trains_at_tiny_size(tmp_path):
+def test_the_recipe_trains_at_tiny_size(tmp_path, capsys):
     run = tmp_path / "recipe"
     assert train.main(["--out", str(run), "num_envs=4", "num_steps=4", "iterations=2", "chunk=2",
                        "tensorboard=false"]) == 0
+    assert "the mode-balance term stays off" in capsys.readouterr().out     # it starts at iteration 1250
     records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
     assert [r["iteration"] for r in records] == [0, 1]
     assert all(r["reward/total"] == r["reward/total"] for r in records)          # finite, not NaN
