@@ -6,7 +6,7 @@ import tempfile
 import jax
 import jax.numpy as jnp
 
-from dhal_jax import bench, runtime, profiling
+from dhal_jax import bench, profiling, runtime
 
 
 def test_scope_label_keeps_the_known_scopes_through_transformations():
