@@ -125,9 +125,9 @@ def main(argv=None) -> int:
     print(f"{where} | preset {first.preset} | env {first.env_name} | "
           f"{first.num_envs} envs x {first.num_steps} steps | {first.iterations} iterations | "
           f"{first.devices} device(s)", flush=True)
-    balance = first.learner
-    if balance.mode_balance_coef and balance.mode_balance_start >= first.iterations:
-        print(f"note: learner.mode_balance_start={balance.mode_balance_start} is past this run's "
+    lcfg = first.learner
+    if lcfg.mode_balance_coef and lcfg.mode_balance_start >= first.iterations:
+        print(f"note: learner.mode_balance_start={lcfg.mode_balance_start} is past this run's "
               f"{first.iterations} iterations: the mode-balance term stays off", flush=True)
     resume_hint = f"continue with: python -m dhal_jax.train --resume {run_dir}"
     try:

@@ -35,7 +35,7 @@ def pytest_xdist_auto_num_workers(config) -> int:
         memory_gib = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
     except (ValueError, OSError, AttributeError):
         memory_gib = WORKER_GIB * MAX_WORKERS
-    workers = min(cores, MAX_WORKERS, max(1, int(memory_gib // WORKER_GIB)))
+    workers = min(cores, MAX_WORKERS, int(memory_gib // WORKER_GIB))
     return workers if workers > 1 else 0
 
 
