@@ -79,8 +79,10 @@ PRESETS = {
     "paper": dict(env_name="skateboard", num_envs=4096, num_steps=24, iterations=5000,
                   chunk=10, checkpoint_every=50, env={}, learner={}),
     "recipe": _RECIPE,
-    # rough-ground robustness for the slope, step and uneven scenarios; the paper trained on flat ground
-    "recipe_rough": dict(_RECIPE, env={**_RECIPE["env"], "scene": "rough"}),
+    # rough-ground robustness for the slope, step and uneven scenarios; the paper trained on flat
+    # ground. Without the trunk-floor pair (touched only in falls, which the tilt limits end) the
+    # rough step is 1.4x faster: the trunk against the height field is its costliest pair.
+    "recipe_rough": dict(_RECIPE, env={**_RECIPE["env"], "scene": "rough", "contact_pairs_off": ("trunk-floor",)}),
     # Runs the real MJX world end to end on a 2-core CPU in a few minutes.
     "smoke": dict(env_name="skateboard", num_envs=8, num_steps=24, iterations=6, chunk=2,
                   checkpoint_every=4, env={}, learner={"num_minibatches": 2, "num_epochs": 2}),

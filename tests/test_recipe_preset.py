@@ -44,5 +44,14 @@ def test_the_recipe_trains_at_tiny_size(tmp_path, capsys):
 def test_recipe_rough_is_the_recipe_on_the_rough_scene():
     recipe, rough = build_config("recipe"), build_config("recipe_rough")
     assert rough.env.scene == "rough" and recipe.env.scene == "flat"
-    assert rough.env == dataclasses.replace(recipe.env, scene="rough")
+    assert rough.env == dataclasses.replace(recipe.env, scene="rough", contact_pairs_off=("trunk-floor",))
     assert dataclasses.replace(rough, preset="recipe", env=recipe.env) == recipe
+
+
+def test_recipe_rough_world_lacks_only_the_trunk_floor_pair():
+    from dhal_jax.envs.sim import load_scene
+    rough = build_config("recipe_rough").env
+    full, lean = load_scene(dataclasses.replace(rough, contact_pairs_off=())), load_scene(rough)
+    names = [lean.pair(i).name for i in range(lean.npair)]
+    assert lean.npair == full.npair - 1 and "trunk-floor" not in names and "FR_foot-floor" in names
+    assert lean.nhfield == full.nhfield == 1
