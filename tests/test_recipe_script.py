@@ -37,6 +37,8 @@ def test_recipe_trains_evaluates_and_resumes(tmp_path):
     assert again.returncode == 0, again.stderr[-2000:]
     pieces = [json.loads(line) for line in (run / "recipe_pieces.jsonl").read_text().splitlines()]
     assert [(p["from_iteration"], p["to_iteration"]) for p in pieces] == [(0, 2), (2, 2)]
+    assert pieces[0]["trainer"].startswith("python -m dhal_jax.train --preset smoke")
+    assert pieces[1]["trainer"] == f"python -m dhal_jax.train --resume {run}"
     assert len((run / "launches.jsonl").read_text().splitlines()) == 1    # the second call trained nothing
     assert json.loads((run / "results.json").read_text())["scenarios"] == results["scenarios"]
 

@@ -17,6 +17,7 @@ import dataclasses
 import datetime
 import json
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -127,7 +128,7 @@ def trained_iterations(path: Path) -> int:
 def train_piece(cmd: list, run_dir: Path, seconds, log_name: str) -> int:
     """Run the trainer command ``cmd`` for at most ``seconds`` (then its graceful SIGINT, which
     checkpoints); one line per piece in ``run_dir/log_name`` (start, seconds, iterations
-    from/to, exit). Returns its exit status (130: stopped by the bound)."""
+    from/to, exit, the trainer command). Returns its exit status (130: stopped by the bound)."""
     first = trained_iterations(run_dir) if run_dir.exists() else 0
     t0, started = time.monotonic(), datetime.datetime.now(datetime.timezone.utc)
     proc = subprocess.Popen(cmd)
@@ -140,7 +141,8 @@ def train_piece(cmd: list, run_dir: Path, seconds, log_name: str) -> int:
         with open(run_dir / log_name, "a") as f:
             f.write(json.dumps({"started": started.isoformat(timespec="seconds"),
                                 "seconds": round(time.monotonic() - t0, 1), "from_iteration": first,
-                                "to_iteration": trained_iterations(run_dir), "exit": proc.returncode}) + "\n")
+                                "to_iteration": trained_iterations(run_dir), "exit": proc.returncode,
+                                "trainer": shlex.join(["python", *cmd[1:]])}) + "\n")
     return proc.returncode
 
 
