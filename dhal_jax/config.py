@@ -81,7 +81,7 @@ PRESETS = {
     "recipe": _RECIPE,
     # rough-ground robustness for the slope, step and uneven scenarios; the paper trained on flat
     # ground. Without the trunk-floor pair (touched only in falls, which the tilt limits end) the
-    # rough step is 1.4x faster: the trunk against the height field is its costliest pair.
+    # rough env step is 1.4-1.6x as fast on a CPU: the trunk against the height field is its costliest pair.
     "recipe_rough": dict(_RECIPE, env={**_RECIPE["env"], "scene": "rough", "contact_pairs_off": ("trunk-floor",)}),
     # Runs the real MJX world end to end on a 2-core CPU in a few minutes.
     "smoke": dict(env_name="skateboard", num_envs=8, num_steps=24, iterations=6, chunk=2,
