@@ -20,13 +20,16 @@ sets them; ``--nominal`` turns the randomisation off (nominal robot and floor); 
     slope, step, uneven   the scene files ``mjcf/scene_<name>.xml``
 
 Per episode (``episode_metrics``): success as in the paper (Sec. V, Table III caption) = at
-least one full board-down and board-up cycle, more than 5 m travelled, no failure
+least one full board-down and board-up cycle, more than 5 m travelled (the reach: the
+farthest point from the start, so that rolling back and forth at the foot of the ramp does not
+count as traversal), no failure
 termination, no detachment from the board and no abrupt motion (``dhal_jax.criteria``: board
 tipped, wheels off the ground, board lifted, trunk far from the deck, robot off the board;
 trunk angular-velocity and acceleration spikes). ``summarize`` aggregates a scenario:
 success_rate, success_ci95 (its 95 % Wilson interval, ``dhal_jax.stats``), outcomes (each
 episode's success as a "1"/"0" string in episode order: the same ``--seed`` starts the same
-episodes, so two evaluations pair up), episodes, mean_distance, glide_feet_on_board_frac
+episodes, so two evaluations pair up), episodes, mean_distance (path length), mean_reach,
+glide_feet_on_board_frac
 (share of glide-phase steps with >= 3 feet on the board), push_vel_tracking_error (mean
 |v_xy - command| in push phase, m/s), push_foot_off_board_frac (share of push-phase steps with FR or RR off the deck: how
 often it pushes), falls, fall_causes (falls per cause, ``FALL_CAUSES``: the termination
@@ -134,6 +137,10 @@ def episode_metrics(initial: dict, rec: dict) -> dict:
     xy = np.concatenate([initial["base_pos"][:, None, :2], rec["base_pos"][..., :2]], axis=1)
     steps = np.linalg.norm(np.diff(xy, axis=1), axis=-1)
     distance = np.sum(np.where(alive, steps, 0.0), axis=1)
+    # the farthest the robot got from its start: rolling back and forth at the foot of a ramp
+    # adds path length, not traversal
+    offsets = np.linalg.norm(xy[:, 1:] - xy[:, :1], axis=-1)
+    reach = np.max(np.where(alive, offsets, 0.0), axis=1)
     first_done = np.argmax(rec["done"] > 0.5, axis=1)
     ended = (rec["done"] > 0.5).any(axis=1)
     failed = ended & (rec["truncation"][np.arange(n), first_done] < 0.5)
@@ -141,11 +148,11 @@ def episode_metrics(initial: dict, rec: dict) -> dict:
     tripped = criteria.failures(rec, alive)
     detached = np.any([tripped[c] for c in criteria.DETACHMENT], axis=0)
     abrupt = np.any([tripped[c] for c in criteria.ABRUPT], axis=0)
-    conditions = {"board_cycle": cycles < 1, "distance": distance <= SUCCESS_DISTANCE, "fall": failed,
+    conditions = {"board_cycle": cycles < 1, "distance": reach <= SUCCESS_DISTANCE, "fall": failed,
                   "detachment": detached, "abrupt_motion": abrupt}
     success = ~np.any(list(conditions.values()), axis=0)
     causes = (rec["failure_causes"][np.arange(n), first_done] > 0.5) & failed[:, None]
-    return {"success": success, "distance": distance, "failed": failed, "detached": detached,
+    return {"success": success, "distance": distance, "reach": reach, "failed": failed, "detached": detached,
             "abrupt": abrupt, "cycles": cycles, "alive_steps": alive.sum(axis=1), "fall_causes": causes,
             "criteria": np.stack([tripped[c] for c in criteria.CRITERIA], axis=-1),
             "failed_conditions": np.stack([conditions[c] for c in SUCCESS_CONDITIONS], axis=-1)}
@@ -190,6 +197,7 @@ def summarize(initial: dict, rec: dict) -> dict:
         "outcomes": "".join("1" if s else "0" for s in ep["success"]),
         "episodes": int(len(ep["success"])),
         "mean_distance": float(ep["distance"].mean()),
+        "mean_reach": float(ep["reach"].mean()),
         "glide_feet_on_board_frac": _ratio((glide & feet_on).sum(), glide.sum()),
         "push_vel_tracking_error": float(vel_err[push].mean()) if push.any() else None,
         "push_foot_off_board_frac": _ratio((push & pushing_foot_off).sum(), push.sum()),
@@ -284,7 +292,8 @@ def evaluate_scenarios(args, evaluate_fn) -> dict:
                                     args.seed, args.seconds, args.cycle_period, command,
                                     progress=EpisodeProgress(s)), "seed": args.seed}
         print(f"{s}: {args.episodes} episodes in {time.perf_counter() - start:.0f} s, "
-              f"success {results[s]['success_rate']:.2f}, mean distance {results[s]['mean_distance']:.1f} m",
+              f"success {results[s]['success_rate']:.2f}, mean distance {results[s]['mean_distance']:.1f} m, "
+              f"mean reach {results[s]['mean_reach']:.1f} m",
               file=sys.stderr, flush=True)
     return results
 

@@ -1,6 +1,7 @@
 <!--
   Slope scene (paper's "slope" scenario): flat floor, then from x = 1.0 m a 10 deg ramp
-  ("ramp", 6 m long, rising to 1.04 m) and a level plateau ("plateau") on top.
+  ("ramp", 6 m long, rising to 1.04 m) and a level plateau ("plateau") on top, both 10 m
+  wide; the plateau runs to x = 50 m, longer than an episode's ride at the fastest command.
   The robot starts on the flat floor facing the ramp (+x). Same robot, board and options
   as scene_flat.xml; every ground geom has its own explicit contact pairs.
 -->
@@ -9,8 +10,8 @@
   <include file="world.xml"/>
   <worldbody>
     <geom name="floor" type="plane" size="0 0 0.05" material="grid"/>
-    <geom name="ramp" type="box" size="3.0 2 0.05" pos="3.9631 0 0.4717" euler="0 -0.174533 0" material="grid"/>
-    <geom name="plateau" type="box" size="5.0 2 0.05" pos="11.8988 0 0.9919" material="grid"/>
+    <geom name="ramp" type="box" size="3.0 5 0.05" pos="3.9631 0 0.4717" euler="0 -0.174533 0" material="grid"/>
+    <geom name="plateau" type="box" size="21.5506 5 0.05" pos="28.4494 0 0.9919" material="grid"/>
   </worldbody>
   <include file="pairs_floor.xml"/>
   <contact>

@@ -1,6 +1,8 @@
 <!--
-  Single-step scene (paper's "single step" scenario): a 1.5 cm high step ("step", half the wheel radius) across the
-  path, 1 m ahead of the start (+x), that the board must roll over. Same robot, board and
+  Single-step scene (paper's "single step" scenario): a 1.5 cm high step ("step", half the
+  wheel radius) across the path, 1 m ahead of the start (+x), that the board must roll over;
+  the raised ground runs 50 m on (longer than an episode's ride at the fastest command) and
+  10 m wide, so the step is the only one. Same robot, board and
   options as scene_flat.xml; the step has its own explicit contact pairs (plus the deck, whose
   nose can hit the edge).
 -->
@@ -9,7 +11,7 @@
   <include file="world.xml"/>
   <worldbody>
     <geom name="floor" type="plane" size="0 0 0.05" material="grid"/>
-    <geom name="step" type="box" size="5 2 0.0075" pos="6.0 0 0.0075" material="grid" rgba="0.6 0.6 0.7 1"/>
+    <geom name="step" type="box" size="25 5 0.0075" pos="26.0 0 0.0075" material="grid" rgba="0.6 0.6 0.7 1"/>
   </worldbody>
   <include file="pairs_floor.xml"/>
   <contact>

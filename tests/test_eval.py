@@ -87,6 +87,20 @@ def test_each_success_condition_is_required():
     np.testing.assert_allclose(s["mean_distance"], 6.0 * 180 / 200, rtol=1e-5)
 
 
+def test_rolling_back_and_forth_is_no_traversal():
+    """The 5 m are the reach from the start: 12 m of path that never gets 2 m from the start
+    (a board rolling up the foot of a ramp and back) fails the distance condition."""
+    initial, rec = ideal_episode()
+    x = 1.0 - np.cos(np.linspace(0.0, 6 * np.pi, rec["base_pos"].shape[1]))     # 0..2 m, three times
+    rec["base_pos"][0, :, 0] = x
+    rec["deck_pos"][0, :, 0] = x - criteria.DECK_CENTRE[0]
+    s = ev.summarize(initial, rec)
+    assert s["mean_distance"] > 11.0 and s["mean_reach"] == pytest.approx(2.0, abs=1e-3)
+    assert _failed(initial, rec) == {"distance"} and s["success_rate"] == 0.0
+    initial, rec = ideal_episode()
+    np.testing.assert_allclose(ev.summarize(initial, rec)["mean_reach"], 6.0 * 199 / 200, rtol=1e-5)
+
+
 def test_mode_alignment_counts_push_steps_in_the_glide_mode_as_wrong():
     initial, rec = ideal_episode()
     rec["mode"][0] = 2                                                  # one mode everywhere

@@ -33,6 +33,7 @@ PER_CRITERION = {"detachments": ("detachment_causes", DETACHMENT),
 #: (header, summary key, format) of the metric columns.
 COLUMNS = (
     ("mean distance (m)", "mean_distance", "{:.2f}"),
+    ("mean reach (m)", "mean_reach", "{:.2f}"),
     ("push vel. error (m/s)", "push_vel_tracking_error", "{:.2f}"),
     ("push steps, a right foot off the deck", "push_foot_off_board_frac", "{:.0%}"),
     ("glide steps >= 3 feet on deck", "glide_feet_on_board_frac", "{:.1%}"),
