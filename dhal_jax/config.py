@@ -73,6 +73,10 @@ _RECIPE = dict(env_name="skateboard", num_envs=8192, num_steps=12, iterations=25
                                 "push_feet_distance": 1.8, "push_joint_pos": 1.2}},
                learner={"mode_balance_coef": 0.1, "mode_balance_start": 1250, "compute_dtype": "bfloat16"})
 
+#: The preset of ``train`` and ``experiments/recipe.py`` without ``--preset``: the recipe on rough
+#: ground, which beat the flat recipe in every scenario (docs/training.md).
+DEFAULT_PRESET = "recipe_rough"
+
 #: Presets: TrainConfig fields plus ``env`` / ``learner`` override dicts.
 PRESETS = {
     # Paper Sec. IV / appendix: 4096 envs x 24 steps, the paper's learner settings.

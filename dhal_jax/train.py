@@ -2,7 +2,7 @@
 
 Usage::
 
-    python -m dhal_jax.train                                     # the recipe preset (the default)
+    python -m dhal_jax.train                                     # the recipe_rough preset (the default)
     python -m dhal_jax.train --preset paper                      # the paper's exact settings
     python -m dhal_jax.train --preset smoke iterations=4 env.randomize=false num_envs=8
     python -m dhal_jax.train --preset toy learner.num_modes=1 --out runs/toy-test
@@ -39,7 +39,7 @@ import time
 from pathlib import Path
 
 from dhal_jax import parallel
-from dhal_jax.config import PRESETS, RESUMABLE, apply_overrides, build_config, config_json, parse_overrides
+from dhal_jax.config import DEFAULT_PRESET, PRESETS, RESUMABLE, apply_overrides, build_config, config_json, parse_overrides
 from dhal_jax.config_utils import ConfigError, OneLineParser, check, parse_value
 from dhal_jax.io.checkpoints import CheckpointError
 from dhal_jax.io.files import check_writable
@@ -50,7 +50,7 @@ from dhal_jax.runtime import configure_process
 
 def _parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="python -m dhal_jax.train", description="Train DHAL (see module docstring).")
-    p.add_argument("--preset", default=None, help=f"one of {', '.join(PRESETS)} (default recipe)")
+    p.add_argument("--preset", default=None, help=f"one of {', '.join(PRESETS)} (default {DEFAULT_PRESET})")
     p.add_argument("--out", default=None, help="new run directory (default runs/<preset>-<time>)")
     p.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
     p.add_argument("--devices", type=int, default=None, help="data-parallel devices (default all local)")
@@ -93,7 +93,7 @@ def resolve_args(args: argparse.Namespace) -> tuple:
         return apply_overrides(saved_config(run_dir), overrides), run_dir, True
     seeds = None if args.seeds is None else parse_seeds(args.seeds)
     check(seeds is None or "seed" not in overrides, "give the seeds once: --seeds LIST or seed=N")
-    preset = args.preset or "recipe"
+    preset = args.preset or DEFAULT_PRESET
     cfg = build_config(preset, overrides, devices=devices)
     run_dir = Path(args.out or f"runs/{preset}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}")
     check(not run_dir.exists(), f"{run_dir} already exists; pick another --out or use --resume")

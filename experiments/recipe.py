@@ -1,6 +1,6 @@
 """The recipe, end to end: train (or resume), evaluate in the six scenarios, write results.
 
-    python experiments/recipe.py --seed 0                      # runs/recipe_s0, the recipe preset
+    python experiments/recipe.py --seed 0                      # runs/recipe_rough_s0, the default preset
     python experiments/recipe.py --seed 1 --train-seconds 480  # stop training after 8 min ...
     python experiments/recipe.py --seed 1 --train-seconds 480  # ... and run it again to go on
     python experiments/recipe.py --preset smoke --episodes 1 --seconds 2 --scenarios ceramic \\
@@ -26,6 +26,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from dhal_jax.config import DEFAULT_PRESET
 from dhal_jax.config_utils import ConfigError, OneLineParser
 from dhal_jax.experiments import campaign
 from dhal_jax.experiments.campaign import SCENARIOS, read_json, trained_iterations
@@ -41,7 +42,7 @@ GLIDE_MODE_MIN, PUSH_IN_GLIDE_MODE_MAX = 0.80, 0.20
 
 def parse_args(argv):
     p = OneLineParser(prog="python experiments/recipe.py", description=__doc__.split("\n\n")[0])
-    p.add_argument("--preset", default="recipe", help="trainer preset of a new run (default recipe)")
+    p.add_argument("--preset", default=DEFAULT_PRESET, help=f"trainer preset of a new run (default {DEFAULT_PRESET})")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="run directory (default runs/<preset>_s<seed>)")
     p.add_argument("--train-seconds", type=float, default=None,

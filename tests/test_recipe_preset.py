@@ -1,5 +1,5 @@
-"""The recipe preset: train's default, the paper's method with its named departures, and a
-few iterations of it at tiny size."""
+"""The recipe presets: the paper's method with its named departures (on rough ground,
+train's default), and a few iterations of it at tiny size."""
 
 import dataclasses
 import json
@@ -8,10 +8,10 @@ from dhal_jax import train
 from dhal_jax.config import PRESETS, build_config
 
 
-def test_the_default_preset_is_the_recipe(capsys):
+def test_the_default_preset_is_the_recipe_on_rough_ground(capsys):
     assert train.main(["--print-config"]) == 0
     cfg = json.loads(capsys.readouterr().out)
-    assert cfg["preset"] == "recipe"
+    assert cfg["preset"] == "recipe_rough" and cfg["env"]["scene"] == "rough"
     paper = build_config("paper")
     assert cfg["num_envs"] * cfg["num_steps"] == paper.num_envs * paper.num_steps   # 98,304 per iteration
     rewards = cfg["env"]["rewards"]
@@ -30,15 +30,15 @@ def test_the_recipe_departs_from_the_paper_only_in_named_fields():
     assert recipe.learner.num_modes == paper.learner.num_modes == 3
 
 
-def test_the_recipe_trains_at_tiny_size(tmp_path, capsys):
-    run = tmp_path / "recipe"
+def test_the_default_recipe_trains_at_tiny_size(tmp_path, capsys):
+    run = tmp_path / "recipe_rough"
     assert train.main(["--out", str(run), "num_envs=4", "num_steps=4", "iterations=2", "chunk=2",
                        "tensorboard=false"]) == 0
     assert "the mode-balance term stays off" in capsys.readouterr().out     # it starts at iteration 1250
     records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
     assert [r["iteration"] for r in records] == [0, 1]
     assert all(r["reward/total"] == r["reward/total"] for r in records)          # finite, not NaN
-    assert json.loads((run / "config.json").read_text())["preset"] == "recipe"
+    assert json.loads((run / "config.json").read_text())["preset"] == "recipe_rough"
 
 
 def test_recipe_rough_is_the_recipe_on_the_rough_scene():
