@@ -3,8 +3,8 @@
 The board coasts on its wheels and stops with them locked, the trucks spring back, the FL
 foot stays on its ball joint, the keyframes hold their poses (glide: four feet on the deck,
 four wheels on the ground; push: right feet on the ground), an open-loop paddle of the right
-legs pushes the board forward or back, the board rolls over the step,
-and the model's numbers are the robot constants of dhal_jax.envs.robot.
+legs pushes the board forward or back, the board rolls over the step, a rider holding the
+glide pose rolls back down the slope scene's ramp, and the model's numbers are the robot constants of dhal_jax.envs.robot.
 """
 
 import mujoco
@@ -175,6 +175,33 @@ def test_board_rolls_over_the_step():
     assert d.xpos[deck][0] > 1.0 + 0.6, "board did not get past the step"
     assert d.xpos[deck][2] == pytest.approx(0.125 + step_top, abs=0.01)
     assert d.xmat[m.body("trunk").id][8] > 0.99
+
+
+def test_a_gliding_rider_rolls_back_down_the_ramp():
+    """On the 10 degree ramp robot and board in the glide pose slow down at g sin 10 degrees
+    (1.70 m/s^2: rolling loses next to nothing), so a glide phase (2/3 of a 4 s cycle) costs
+    4.5 m/s: the slope is climbed in the push phases, or not at all."""
+    m = load("scene_slope.xml")
+    d = keyframe(m, "glide")
+    for j in np.flatnonzero(m.jnt_type == mujoco.mjtJoint.mjJNT_FREE):
+        d.qvel[m.jnt_dofadr[j]] = 3.0
+    deck = m.body("deck").id
+    xs = []
+
+    def hold(i, d):
+        d.ctrl[:] = robot.GLIDE_POSE
+        if i % 20 == 0:
+            xs.append(d.xpos[deck][0])
+
+    run(m, d, 5.0, hold)
+    x = np.array(xs)
+    t = np.arange(len(x)) * 20 * m.opt.timestep
+    v = np.gradient(x, t)
+    climbing = (x > 1.6) & (v > 0.1)
+    slope = np.polyfit(t[climbing], v[climbing], 1)[0]
+    assert slope == pytest.approx(-9.81 * np.sin(np.radians(10.0)), rel=0.08)
+    assert 2.0 < x.max() < 4.5 and x[-1] < x.max() - 2.0                 # up the ramp, then back down
+    assert d.xmat[m.body("trunk").id][8] > 0.95                          # riding, not fallen
 
 
 def test_model_numbers_match_robot_constants(flat):
