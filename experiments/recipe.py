@@ -89,6 +89,7 @@ def summary(args, evals: dict) -> dict:
         table[s] = {"success": success, "success_ci95": ci and [100.0 * x for x in ci],
                     "target": TARGETS[s], "met": success >= TARGETS[s],
                     "paper_real_robot": PAPER_REAL[s], "mean_distance": r["mean_distance"],
+                    "mean_reach": r.get("mean_reach"),      # None in evaluations written before it
                     "falls": r["falls"], "fall_causes": r["fall_causes"]}
     ceramic = evals.get("ceramic")
     modes = None

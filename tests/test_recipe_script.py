@@ -29,6 +29,7 @@ def test_recipe_trains_evaluates_and_resumes(tmp_path):
     low, high = ceramic["success_ci95"]
     assert low <= ceramic["success"] <= high
     assert ceramic["met"] == (ceramic["success"] >= 95)
+    assert 0.0 <= ceramic["mean_reach"] <= ceramic["mean_distance"] + 1e-6
     assert results["all_met"] is False            # two iterations do not ride
     assert (run / "training_curves.png").is_file() and (run / "eval" / "ceramic.json").is_file()
     assert results["training_cards"] == ["cpu cpu x1"] and results["eval_card"] == "cpu cpu x1"
