@@ -4,7 +4,8 @@ The board coasts on its wheels and stops with them locked, the trucks spring bac
 foot stays on its ball joint, the keyframes hold their poses (glide: four feet on the deck,
 four wheels on the ground; push: right feet on the ground), an open-loop paddle of the right
 legs pushes the board forward or back, the board rolls over the step, a rider holding the
-glide pose rolls back down the slope scene's ramp, and the model's numbers are the robot constants of dhal_jax.envs.robot.
+glide pose rolls back down the slope scene's ramp, and the model's numbers are the robot
+constants of dhal_jax.envs.robot.
 """
 
 import mujoco
