@@ -23,9 +23,10 @@ limits, so the trunk's motion is what shows it):
     accel_spike    |linear acceleration| (world frame, the velocity's change over one control
                    step) above ``max_trunk_accel``
 
-The thresholds (``Criteria``) sit above the shipped policy's own rides with a margin: per-step
-and per-episode distributions in ``docs/results/criteria/shipped_rides.json``
-(``dhal_jax.experiments.criteria_stats``).
+The thresholds (``Criteria``) sit above normal rides with a margin. They were set from the
+rides of ``paper9`` (the policy shipped until 2026-12-22) and hold for those of the policy
+shipped now: per-step and per-episode distributions in ``docs/results/criteria/paper9_rides.json``
+and ``recipe_rough_s0_rides.json`` (``dhal_jax.experiments.criteria_stats``).
 """
 
 import dataclasses
@@ -48,8 +49,9 @@ DECK_CENTRE = robot.TARGET_OFFSETS.mean(axis=0)
 
 @dataclasses.dataclass(frozen=True)
 class Criteria:
-    """Thresholds of the criteria (module docstring). "Rides": the shipped policy's episodes
-    without a fall, 16 x 20 s in each of ceramic, disturbance, slope, step and uneven."""
+    """Thresholds of the criteria (module docstring). "Rides": ``paper9``'s episodes without a
+    fall, 16 x 20 s in each of ceramic, disturbance, slope, step and uneven (the shipped
+    policy's reach less: deck tilt 0.48 rad, trunk 0.22 m from the deck, 9.5 rad/s, 33.6 m/s^2)."""
 
     # rides reach 0.51 rad (a disturbance kick), 0.45 (the slope), 0.8 only when stuck beside
     # the board at the step; the termination is at 1.2

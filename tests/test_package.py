@@ -87,7 +87,7 @@ def test_a_source_checkout_uses_its_mjcf_folder():
         pytest.skip("dhal_jax/mjcf exists in this tree")
     assert resources.mjcf_dir() == ROOT / "mjcf"
     assert resources.mjcf_path("scene_flat.xml").is_file()
-    assert (resources.shipped_policy_dir() / "3340").is_dir()
+    assert (resources.shipped_policy_dir() / "2500").is_dir()
 
 
 @pytest.mark.parametrize("environ, platform, headless", [
