@@ -266,8 +266,10 @@ def test_noisy_reset_and_domain_randomisation():
 def test_env_model_applies_domain_randomisation(env):
     dr = DRParams(friction=jnp.float32(1.7), added_mass=jnp.float32(2.0),
                   com_offset=jnp.array([0.01, -0.02, 0.0]), kp_scale=jnp.full(12, 1.1),
-                  kd_scale=jnp.full(12, 0.9), delay_substeps=jnp.int32(2), rolling_force=jnp.float32(12.0))
+                  kd_scale=jnp.full(12, 0.9), delay_substeps=jnp.int32(2), rolling_force=jnp.float32(12.0),
+                  step_height=jnp.float32(0.02))
     m, trunk = env.env_model(dr), env.idx.trunk
+    np.testing.assert_array_equal(m.geom_pos, env.model.geom_pos)      # no step plate in this scene
     np.testing.assert_allclose(m.actuator_gainprm[:, 0], 44.0, rtol=1e-6)
     np.testing.assert_allclose(m.actuator_biasprm[:, 1], -44.0, rtol=1e-6)
     np.testing.assert_allclose(m.actuator_biasprm[:, 2], -0.9, rtol=1e-6)

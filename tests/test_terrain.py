@@ -8,6 +8,7 @@ the terrain, a few steps keep every wheel on the ground, and on the flat scene t
 the padless one bit for bit. One jitted ``vmap(step)`` over 4 envs (the compile dominates).
 """
 
+import copy
 import importlib.util
 import re
 
@@ -24,7 +25,7 @@ from dhal_jax.envs.config import SCENES, EnvConfig
 from dhal_jax.envs.observations import CRITIC_SLICES
 from dhal_jax.envs.sim import scene_path
 from dhal_jax.envs.skateboard import RESET_KEYS, SkateboardEnv, keyframe_data
-from dhal_jax.envs.terrain import HeightField, spawn_pads
+from dhal_jax.envs.terrain import HeightField, spawn_pads, step_plate
 from dhal_jax.resources import mjcf_path
 
 N_RESET = 16
@@ -133,26 +134,40 @@ def test_files_are_the_generators_deterministic_output(model):
     np.testing.assert_allclose(spawn_pads(model), [p[1:] for p in pads], atol=1e-6)
 
 
-def test_ground_lookup_matches_mujoco(model, field):
+@pytest.fixture(scope="module", params=["rough", "course"])
+def pad_scene(request):
+    """(model, its floor) of each scene with start pads."""
+    m = load(request.param)
+    return m, HeightField.of_floor(m)
+
+
+def test_ground_lookup_matches_mujoco(pad_scene):
+    model, field = copy.copy(pad_scene[0]), pad_scene[1]
+    plate = step_plate(model)
+    if plate is not None:                # the lookup is the height field's: the course's box aside
+        model.geom_pos[plate[0], 2] = -1.0
     d = mujoco.MjData(model)
     d.qpos[2] = 50.0                     # the robot out of the rays' way
     mujoco.mj_forward(model, d)
     rng = np.random.default_rng(0)
     nrow, ncol = field.z.shape
     cells = rng.integers(3, [ncol - 3, nrow - 3], size=(40, 2)) * field.cell + field.origin
-    off_grid = rng.uniform([-20, -12], [20, 12], size=(40, 2))
+    off_grid = np.concatenate([rng.uniform([-20, -12], [20, 12], size=(40, 2)),     # the patches
+                               rng.uniform([-27, 12], [27, 19], size=(20, 2))])     # course: long ramps
     geom = np.zeros(1, np.int32)
     for points, tol in ((cells, 1e-5), (off_grid, 3e-3)):    # off the samples: bilinear vs triangles
         for xy, h in zip(points, np.asarray(field.height(jnp.asarray(points, jnp.float32)))):
             dist = mujoco.mj_ray(model, d, np.array([*xy, 2.0]), np.array([0, 0, -1.0]), None, 1, -1, geom)
             assert model.geom(geom[0]).name == "floor"
             assert h == pytest.approx(2.0 - dist, abs=tol), xy
-    np.testing.assert_allclose(field.height(jnp.asarray(spawn_pads(model)[:, :2])), spawn_pads(model)[:, 2], atol=1e-6)
+    pads = spawn_pads(model)       # float32 heights of a 2 m tall field (course) are good to ~2e-6 m
+    np.testing.assert_allclose(field.height(jnp.asarray(pads[:, :2])), pads[:, 2], atol=1e-5)
 
 
-def test_every_pad_holds_both_keyframes(model, field):
+def test_every_pad_holds_both_keyframes(pad_scene):
     """C MuJoCo: on every pad each keyframe starts as on the flat floor (shifted by the pad)
     and, its pose held for 0.5 s, keeps all four wheels on the ground."""
+    model, field = pad_scene
     flat = load("flat")
     wheels = {model.geom(w).id for w in robot.WHEEL_GEOMS}
     floor, trunk = model.geom("floor").id, model.body("trunk").id
@@ -172,9 +187,9 @@ def test_every_pad_holds_both_keyframes(model, field):
             assert 0.2 < height < 0.3, (name, pad, height)
 
 
-def test_only_the_rough_scene_has_pads_and_eval_scenarios_keep_their_scenes():
-    assert [s for s in SCENES if spawn_pads(load(s)) is not None] == ["rough"]
-    assert [s for s in SCENES if HeightField.of_floor(load(s)) is not None] == ["uneven", "rough"]
+def test_only_the_training_scenes_have_pads_and_eval_scenarios_keep_their_scenes():
+    assert [s for s in SCENES if spawn_pads(load(s)) is not None] == ["rough", "course"]
+    assert [s for s in SCENES if HeightField.of_floor(load(s)) is not None] == ["uneven", "rough", "course"]
     base = EnvConfig(scene="rough")
     for scenario in ev.SCENARIOS:
         cfg = ev.scenario_config(base, scenario)

@@ -10,8 +10,9 @@ import math
 from dhal_jax.config_utils import check
 
 #: mjcf/scene_<name>.xml: flat (training), the test scenes slope, step, uneven (dhal_jax.eval),
-#: rough (training on patches of bumps, ramps and steps, mjcf/make_rough.py)
-SCENES = ("flat", "slope", "step", "uneven", "rough")
+#: rough (training on patches of bumps, ramps and steps, mjcf/make_rough.py), course (rough
+#: plus 6 m ramps and a box step, mjcf/make_course.py)
+SCENES = ("flat", "slope", "step", "uneven", "rough", "course")
 SOLVERS = ("newton", "cg")
 
 
@@ -113,6 +114,10 @@ class EnvConfig:
     rolling_sign: float = 1.0           # +1: paper's formula (along velocity), -1: resistance
     rolling_force_range: tuple = (10.0, 25.0)
     rolling_speed_threshold: float = 0.3
+    # Height of the course scene's box step ("step_plate") per episode, U(step_height_range) m
+    # (off: the midpoint); it brackets the single-step test's 1.5 cm. Other scenes have no plate.
+    randomize_step_height: bool = True
+    step_height_range: tuple = (0.01, 0.02)
     # --- termination ---
     max_trunk_tilt: float = 1.3
     max_board_tilt: float = 1.2
@@ -147,12 +152,14 @@ class EnvConfig:
               f"glide_reset_fraction must be in [0, 1], got {self.glide_reset_fraction}")
         for name in ("cmd_vx_range", "cmd_yaw_range", "friction_range", "added_mass_range",
                      "com_offset_range", "motor_strength_range", "action_delay_range_s",
-                     "rolling_force_range"):
+                     "rolling_force_range", "step_height_range"):
             lo, hi = getattr(self, name)
             check(lo <= hi, f"{name} must be (low, high) with low <= high, got {(lo, hi)}")
         check(self.rolling_sign in (1.0, -1.0), f"rolling_sign must be 1 or -1, got {self.rolling_sign}")
         check(self.friction_range[0] > 0, f"friction_range must be positive, got {self.friction_range}")
         check(self.action_delay_range_s[0] >= 0, "action_delay_range_s must be >= 0")
+        check(0 < self.step_height_range[0] and self.step_height_range[1] <= 0.1,
+              f"step_height_range must lie in (0, 0.1] m, got {self.step_height_range}")
         lo, hi = self.delay_substeps_range
         check(lo <= hi, f"action_delay_range_s {self.action_delay_range_s} holds no whole multiple of sim_dt")
         check(self.on_board_force_distance >= self.on_board_distance,

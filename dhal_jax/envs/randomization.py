@@ -10,6 +10,9 @@ Per env, sampled at reset by ``sample_dr`` (appendix "Randomization and Noise"):
     delay_substeps  integer U over physics substeps of sim_dt within action_delay_range_s
                   (0..20 ms -> 0..4 substeps at 5 ms; nominal: the lower end)
     rolling_force U(rolling_force_range) = U(10, 25) N (nominal: the range midpoint)
+    step_height   U(step_height_range) = U(0.01, 0.02) m, the course scene's box step (not in
+                  the paper; nominal: the midpoint; drawn from its own key, so adding it left
+                  the other draws as they were)
 
 With ``cfg.randomize`` False every piece takes its nominal value; ``randomize_<piece>`` fields
 switch single pieces off. ``rolling_friction`` False makes ``rolling_force`` 0;
@@ -44,6 +47,7 @@ class DRParams:
     kd_scale: jnp.ndarray        # (12,) multiplies Kd
     delay_substeps: jnp.ndarray  # () int32 action delay in physics substeps
     rolling_force: jnp.ndarray   # () N, signed: > 0 along the deck's motion (paper), < 0 resistance
+    step_height: jnp.ndarray     # () m, top of the course scene's step plate above the ground
 
 
 def nominal_dr(cfg):
@@ -57,6 +61,7 @@ def nominal_dr(cfg):
         kd_scale=jnp.ones(robot.NUM_JOINTS, jnp.float32),
         delay_substeps=jnp.int32(lo),
         rolling_force=jnp.float32(cfg.rolling_sign * sum(cfg.rolling_force_range) / 2 if cfg.rolling_friction else 0.0),
+        step_height=jnp.float32(sum(cfg.step_height_range) / 2),
     )
 
 
@@ -77,6 +82,7 @@ def sample_dr(key, cfg):
         kd_scale=uniform(keys[4], (robot.NUM_JOINTS,), cfg.motor_strength_range),
         delay_substeps=jax.random.randint(keys[5], (), lo, hi + 1, jnp.int32),
         rolling_force=cfg.rolling_sign * uniform(keys[6], (), cfg.rolling_force_range),
+        step_height=uniform(jax.random.fold_in(key, 7), (), cfg.step_height_range),
     )
     on = {
         "friction": cfg.randomize_friction,
@@ -86,6 +92,7 @@ def sample_dr(key, cfg):
         "kd_scale": cfg.randomize_motor_strength,
         "delay_substeps": cfg.randomize_delay,
         "rolling_force": cfg.randomize_rolling_force and cfg.rolling_friction,
+        "step_height": cfg.randomize_step_height,
     }
     return DRParams(**{
         name: getattr(sampled if (cfg.randomize and flag) else nominal, name) for name, flag in on.items()

@@ -27,10 +27,12 @@ Reset: with probability ``glide_reset_fraction`` the ``glide`` keyframe (all fee
 deck, deck level), else the ``push`` keyframe; the push start begins its cycle clock at
 T/4 (phase 1, the push half of the cycle). ``start`` (the trainer's first reset of a batch)
 enters that first episode at a random step. On a scene with start pads (``terrain.spawn_pads``,
-the rough scene) and ``spawn_pads`` on, each reset also picks one of the pads at random and
+the rough and course scenes) and ``spawn_pads`` on, each reset also picks one of the pads at random and
 the robot and board start on it: the keyframe shifted by the pad's x, y and z, heading +x as
 everywhere. The ground height of the critic's feet heights and of push/feet_distance is the
 floor's height field under each foot where the scene has one (``terrain.HeightField``), else 0.
+The course scene's box step (``terrain.step_plate``) stands ``dr.step_height`` above the
+ground in each env's model (``env_model``).
 """
 
 import jax
@@ -49,7 +51,7 @@ from dhal_jax.envs.phase import phase_init, phase_step, phase_value
 from dhal_jax.envs.randomization import rolling_friction_force, sample_dr
 from dhal_jax.envs.rewards import GROUPS, TERM_WEIGHTS, compute_rewards
 from dhal_jax.envs.sim import SceneIndex, body_linvel, load_scene, read_frame
-from dhal_jax.envs.terrain import HeightField, ground_under_feet, spawn_pads
+from dhal_jax.envs.terrain import HeightField, ground_under_feet, spawn_pads, step_plate
 from dhal_jax.envs.termination import CAUSES, any_failure, termination_causes
 from dhal_jax.envs.types import ObsSpec, State
 
@@ -102,6 +104,7 @@ class SkateboardEnv:
         # start pads (P, 3) or None; the reset poses are (2, ...) without pads, else (P, 2, ...)
         self.pads = spawn_pads(self.mj_model) if config.spawn_pads else None
         self.terrain = HeightField.of_floor(self.mj_model)
+        self.plate = step_plate(self.mj_model)      # (geom, half height) or None
 
         def poses(offset=None):
             return _stack([mjx.put_data(self.mj_model, keyframe_data(self.mj_model, k, offset))
@@ -117,12 +120,17 @@ class SkateboardEnv:
         m, trunk = self.model, self.idx.trunk
         kp = robot.KP * dr.kp_scale
         kd = robot.KD * dr.kd_scale
+        fields = {}
+        if self.plate is not None:      # the course's box step, its top dr.step_height up
+            plate, half = self.plate
+            fields["geom_pos"] = m.geom_pos.at[plate, 2].set(dr.step_height - half)
         return m.replace(
             actuator_gainprm=m.actuator_gainprm.at[:, 0].set(kp),
             actuator_biasprm=m.actuator_biasprm.at[:, 1].set(-kp).at[:, 2].set(-kd),
             pair_friction=m.pair_friction.at[:, :2].set(dr.friction),
             body_mass=m.body_mass.at[trunk].add(dr.added_mass),
             body_ipos=m.body_ipos.at[trunk].add(dr.com_offset),
+            **fields,
         )
 
     def _substep(self, model, d, i, prev_target, target, dr):

@@ -10,6 +10,10 @@ is a height field (uneven, rough): bilinear in its samples, clamped at its edges
 (a plane ``floor``: flat, slope, step) it is None and the ground is z = 0, the ramp and step
 boxes of the slope and step scenes not counted. The critic's feet heights and the push
 group's feet-distance term measure from this ground.
+
+``step_plate`` finds the course scene's box step (``mjcf/make_course.py``), whose height the
+env sets per episode (``EnvConfig.step_height_range``); the ground lookup leaves it out, as
+it does the test scenes' boxes.
 """
 
 import dataclasses
@@ -19,6 +23,7 @@ import mujoco
 import numpy as np
 
 PADS_NUMERIC = "spawn_pads"
+PLATE_GEOM = "step_plate"
 
 
 def spawn_pads(model: mujoco.MjModel):
@@ -30,6 +35,16 @@ def spawn_pads(model: mujoco.MjModel):
     if size == 0 or size % 3:
         raise ValueError(f"numeric {PADS_NUMERIC!r} must hold x y z per pad, got {size} values")
     return np.asarray(model.numeric_data[adr:adr + size], np.float32).reshape(-1, 3)
+
+
+def step_plate(model: mujoco.MjModel):
+    """(geom id, half height) of the scene's step plate box, or None where it has none."""
+    i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, PLATE_GEOM)
+    if i < 0:
+        return None
+    if model.geom_type[i] != mujoco.mjtGeom.mjGEOM_BOX or model.geom_bodyid[i] != 0:
+        raise ValueError(f"geom {PLATE_GEOM!r} must be a box of the world body")
+    return int(i), float(model.geom_size[i, 2])
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
