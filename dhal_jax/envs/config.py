@@ -61,6 +61,11 @@ class EnvConfig:
     # Contact pairs (their MJCF <pair> names) left out of the scene: a coarser world that
     # MJX's fixed-size solver steps faster (every pair costs constraint rows, touching or not)
     contact_pairs_off: tuple = ()
+    # Time constant (solref[0], s) of the free feet's (FR, RR, RL) contacts with the ground.
+    # MuJoCo's default 0.02 lets a stamping foot sink 3-5 cm; on a height field C MuJoCo then
+    # holds it by the cells' side faces where MJX pushes it up (docs/results.md). 0.01 = 2 sim_dt
+    # is the stiffest MuJoCo advises.
+    foot_ground_timeconst: float = 0.02
     # --- commands ---
     cmd_vx_range: tuple = (-1.6, 1.6)
     cmd_yaw_range: tuple = (-0.8, 0.8)
@@ -146,6 +151,8 @@ class EnvConfig:
         check(isinstance(self.contact_pairs_off, tuple)
               and all(isinstance(n, str) for n in self.contact_pairs_off),
               f"contact_pairs_off must be contact pair names, got {self.contact_pairs_off!r}")
+        check(self.foot_ground_timeconst >= 2 * self.sim_dt,
+              f"foot_ground_timeconst must be >= 2 sim_dt ({2 * self.sim_dt:g} s), got {self.foot_ground_timeconst}")
         check(self.fault_max_qvel > 0, f"fault_max_qvel must be > 0, got {self.fault_max_qvel}")
         check(self.fault_max_position > 0, f"fault_max_position must be > 0, got {self.fault_max_position}")
         check(0.0 <= self.glide_reset_fraction <= 1.0,

@@ -33,8 +33,9 @@ def scene_path(scene: str):
 
 
 def load_scene(cfg) -> mujoco.MjModel:
-    """MjModel of ``cfg.scene`` with the EnvConfig's timestep, solver and its iterations, less
-    the contact pairs ``cfg.contact_pairs_off`` (ConfigError naming any the scene lacks)."""
+    """MjModel of ``cfg.scene`` with the EnvConfig's timestep, solver and its iterations and
+    the free feet's ground-contact time constant, less the contact pairs
+    ``cfg.contact_pairs_off`` (ConfigError naming any the scene lacks)."""
     path = str(scene_path(cfg.scene))
     if cfg.contact_pairs_off:
         spec = mujoco.MjSpec.from_file(path)
@@ -51,7 +52,17 @@ def load_scene(cfg) -> mujoco.MjModel:
     model.opt.solver = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}[cfg.solver]
     model.opt.iterations = cfg.solver_iterations
     model.opt.ls_iterations = cfg.solver_ls_iterations
+    model.pair_solref[foot_ground_pairs(model), 0] = cfg.foot_ground_timeconst
     return model
+
+
+def foot_ground_pairs(model: mujoco.MjModel) -> np.ndarray:
+    """Ids of the contact pairs of a free foot (FR, RR, RL) with a world geom."""
+    feet = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{leg}_foot") for leg in robot.FREE_FEET}
+    ground = model.geom_bodyid == 0
+    return np.array([i for i in range(model.npair)
+                     if (model.pair_geom1[i] in feet and ground[model.pair_geom2[i]])
+                     or (model.pair_geom2[i] in feet and ground[model.pair_geom1[i]])], np.int32)
 
 
 def _ids(model, kind, names):
