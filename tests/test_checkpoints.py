@@ -20,7 +20,7 @@ from dhal_jax.config import TrainConfig, apply_overrides, build_config
 from dhal_jax.config_utils import fields_dict, to_dict
 from dhal_jax.envs import make
 from dhal_jax.io.checkpoints import CheckpointError, Checkpointer, check_layout, load_policy
-from dhal_jax.training.loop import check_matches, run
+from dhal_jax.training.loop import check_matches, restore_state, run
 from dhal_jax.training.step import get_trainer
 
 
@@ -249,6 +249,46 @@ def test_fresh_prefix_restores_around_a_changed_env_state(tmp_path):
         bad = _State(learner={"w": jnp.zeros((3, 2)), "n": jnp.int32(0)}, env_state=changed.env_state)
         with pytest.raises(CheckpointError, match=r"\.learner\['w'\] is float32\[2, 3\] in the checkpoint"):
             ckpt.restore(_abstract(bad), fresh_prefix=".env_state")
+    finally:
+        ckpt.close()
+
+
+class _Trainer:
+    """The two methods of a Trainer that restore_state uses."""
+
+    def __init__(self, abstract):
+        self.abstract, self.refreshed = abstract, False
+
+    def abstract_state(self):
+        return self.abstract
+
+    def with_fresh_envs(self, ts):
+        self.refreshed = True
+        return ts
+
+
+def test_an_env_batch_of_an_earlier_layout_resumes_with_fresh_envs(tmp_path, capsys):
+    """A run saved with its env batch by a version whose env state had other fields (a new
+    randomised parameter, say) resumes: the learner exactly, the envs fresh, a note on stderr;
+    a learner that does not match is still the one-line error."""
+    cfg = build_config("toy")
+    saved = _State(learner={"w": jnp.arange(6.0).reshape(2, 3)}, env_state={"a": jnp.ones(4)})
+    ckpt = Checkpointer(tmp_path / "c")
+    try:
+        ckpt.save(1, saved, saved.learner, {"config": to_dict(cfg), "env_state_saved": True})
+        same = _Trainer(_abstract(saved))
+        out = restore_state(same, ckpt, cfg)
+        assert not same.refreshed and np.asarray(out.env_state["a"]).all()
+        assert capsys.readouterr().err == ""
+        grown = _Trainer(_abstract(_State(learner=saved.learner,
+                                          env_state={"a": jnp.ones(4), "b": jnp.ones(4)})))
+        out = restore_state(grown, ckpt, cfg)
+        assert grown.refreshed
+        assert_trees_equal(out.learner, saved.learner)
+        assert "the envs start fresh episodes" in capsys.readouterr().err
+        other = _Trainer(_abstract(_State(learner={"w": jnp.zeros(3)}, env_state={"b": jnp.ones(4)})))
+        with pytest.raises(CheckpointError, match=r"\.learner\['w'\] is float32\[2, 3\] in the checkpoint"):
+            restore_state(other, ckpt, cfg)
     finally:
         ckpt.close()
 

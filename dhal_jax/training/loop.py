@@ -95,6 +95,8 @@ def _chunk_summary(records: list) -> tuple:
 
 #: One JSON line per start or resume of a run (``record_launch``).
 LAUNCHES = "launches.jsonl"
+#: Leaf-path prefix of the env batch in a TrainState.
+ENV_STATE = ".env_state"
 
 
 class TrainingDiverged(RuntimeError):
@@ -190,9 +192,21 @@ def resume_state(trainer: Trainer, ckpt: Checkpointer, cfg: TrainConfig, run_dir
 
 def restore_state(trainer: Trainer, ckpt: Checkpointer, cfg: TrainConfig, step=None) -> TrainState:
     """The train state of checkpoint ``step`` (default the latest), checked against ``cfg``;
-    the env batch starts fresh when the checkpoint holds none (``checkpoint_env_state``)."""
-    fresh = None if ckpt.read_meta(step).get("env_state_saved", True) else ".env_state"
-    ts, meta = ckpt.restore(trainer.abstract_state(), step=step, fresh_prefix=fresh)
+    the env batch starts fresh when the checkpoint holds none (``checkpoint_env_state``) or
+    one of another layout (written by a version whose env state had other fields: a note on
+    stderr, the learner restored exactly, the episodes not)."""
+    saved_envs = ckpt.read_meta(step).get("env_state_saved", True)
+    abstract = trainer.abstract_state()
+    try:
+        ts, meta = ckpt.restore(abstract, step=step, fresh_prefix=None if saved_envs else ENV_STATE)
+        fresh = not saved_envs
+    except CheckpointError:
+        if not saved_envs:
+            raise
+        ts, meta = ckpt.restore(abstract, step=step, fresh_prefix=ENV_STATE)   # the rest must match
+        print("note: the checkpoint's env batch has another layout (an earlier version's env state); "
+              "the envs start fresh episodes", file=sys.stderr, flush=True)
+        fresh = True
     check_matches(cfg, meta["config"])
     return trainer.with_fresh_envs(ts) if fresh else ts
 
