@@ -22,10 +22,11 @@ from dhal_jax.envs import robot
 from dhal_jax.envs.config import EnvConfig
 from dhal_jax.envs.mjx_quiet import mjx
 from dhal_jax.envs.randomization import nominal_dr, sample_dr
-from dhal_jax.envs.sim import load_scene, scene_path
+from dhal_jax.envs.sim import SceneIndex, load_scene, scene_path
 from dhal_jax.envs.skateboard import SkateboardEnv, keyframe_data
 from dhal_jax.envs.terrain import HeightField, spawn_pads, step_plate
 from dhal_jax.resources import mjcf_path
+from dhal_jax.sim2sim import apply_dr
 
 GLIDE_ACTION = (robot.GLIDE_POSE - robot.DEFAULT_POSE) / robot.ACTION_SCALE
 
@@ -204,3 +205,11 @@ def test_recipe_course_is_recipe_rough_on_the_course():
     lean = load_scene(course.env)
     names = [lean.pair(i).name for i in range(lean.npair)]
     assert "trunk-floor" not in names and sum(n.endswith("-step_plate") for n in names) == 7
+
+
+def test_sim2sim_raises_the_plate_as_the_env_does():
+    cfg = EnvConfig(scene="course")
+    base, model = load_scene(cfg), load_scene(cfg)
+    plate, half = step_plate(model)
+    apply_dr(model, base, SceneIndex.build(model), nominal_dr(cfg).replace(step_height=jnp.float32(0.018)))
+    assert model.geom_pos[plate, 2] + half == pytest.approx(0.018)

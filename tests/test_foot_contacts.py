@@ -4,10 +4,11 @@ height-field gap between MJX and C MuJoCo).
 The field sets the FR, RR, RL feet's pairs with every ground geom and nothing else; a foot
 stamped down at the policy's 4.5 m/s sinks 2-5 cm into the plane at MuJoCo's default 0.02 s
 and two thirds as deep at 0.01 s; sunk that deep into a height field, C MuJoCo's collider
-returns side-face contacts with no upward normal, where MJX's returns the surface normal.
+returns side-face contacts with no upward normal, where MJX's returns the surface normal;
+``dhal_jax.experiments.foot_contacts`` measures landings and sinking in C MuJoCo episodes.
 """
 
-import dataclasses
+import json
 
 import jax
 import mujoco
@@ -19,6 +20,7 @@ from dhal_jax.envs import robot
 from dhal_jax.envs.config import EnvConfig
 from dhal_jax.envs.mjx_quiet import mjx
 from dhal_jax.envs.sim import foot_ground_pairs, load_scene
+from dhal_jax.experiments import foot_contacts
 
 STAMP_SPEED = 4.5          # m/s, the shipped policy's fastest push-foot touchdowns (C MuJoCo)
 FOOT_RADIUS = 0.02
@@ -89,3 +91,14 @@ def test_a_sunk_foot_gets_no_upward_contact_in_c_but_does_in_mjx():
     active = np.asarray(out._impl.contact.dist) < 0
     normals = np.asarray(out._impl.contact.frame)[active, 0, :]
     assert active.any() and normals[:, 2].min() > 0.99       # MJX: the surface's normal
+
+
+def test_the_foot_contact_probe_reports_landings_and_sinking(capsys):
+    """On the plane (ceramic) the probe sees the push feet land and sink, and no contact normal
+    off the vertical: the normal's sign convention (geom1 to geom2) is read right."""
+    assert foot_contacts.main(["--scenario", "ceramic", "--episodes", "2", "--seconds", "3"]) == 0
+    feet = json.loads(capsys.readouterr().out)["ceramic"]["feet"]
+    assert feet["touchdowns"] > 10 and feet["contacts"] > feet["touchdowns"]
+    assert 0.5 < feet["touchdown_speed"]["p95"] <= feet["touchdown_speed"]["max"] < 10.0
+    assert 0.005 < feet["deepest"]["mean"] <= feet["deepest"]["max"] < 0.06
+    assert feet["side_normal_share"] == 0.0
