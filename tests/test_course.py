@@ -200,7 +200,7 @@ def test_resets_on_long_ramp_and_step_pads_stand_on_the_terrain(course_env):
 
 def test_recipe_course_is_recipe_rough_on_the_course():
     rough, course = build_config("recipe_rough"), build_config("recipe_course")
-    assert course.env == dataclasses.replace(rough.env, scene="course")
+    assert course.env == dataclasses.replace(rough.env, scene="course", foot_ground_timeconst=0.01)
     assert dataclasses.replace(course, preset="recipe_rough", env=rough.env) == rough
     lean = load_scene(course.env)
     names = [lean.pair(i).name for i in range(lean.npair)]
