@@ -123,7 +123,8 @@ def scene_xml(z: np.ndarray, pads) -> str:
     data = "  ".join(f"{x:g} {y:g} {h:.6f}" for _, x, y, h in pads)
     lo, hi = float(z.min()), float(z.max())
     px, py = plate_centre()
-    plate = f"{px:g} {py:g} {STEP_HEIGHT - PLATE_HALF[2]:g}"
+    plate_geom = (f'\n    <geom name="step_plate" type="box" size="{PLATE_HALF[0]:g} {PLATE_HALF[1]:g} {PLATE_HALF[2]:g}" '
+                  f'pos="{px:g} {py:g} {STEP_HEIGHT - PLATE_HALF[2]:g}"\n          material="grid" rgba="0.6 0.6 0.7 1"/>')
     pairs = "\n".join(
         f'    <pair name="{g}-step_plate" geom1="{g}" geom2="step_plate" condim="3" friction="1 1"/>'
         for g in ("wheel_fl", "wheel_fr", "wheel_rl", "wheel_rr", "FR_foot", "RR_foot", "RL_foot"))
@@ -140,27 +141,8 @@ def scene_xml(z: np.ndarray, pads) -> str:
   spawn_pads: x y z of each pad (the env's reset picks one per episode,
   EnvConfig.spawn_pads). Same robot, board and options as scene_flat.xml.
 -->
-<mujoco model="go1 skateboard course">
-  <include file="go1.xml"/>
-  <include file="world.xml"/>
-  <asset>
-    <hfield name="course" file="course.bin" size="{HALF_X:g} {HALF_Y:g} {hi - lo:.6g} 0.1"/>
-  </asset>
-  <worldbody>
-    <geom name="floor" type="hfield" hfield="course" pos="0 0 {lo:.6g}" material="grid"
-          rgba="0.75 0.78 0.85 1"/>
-    <geom name="step_plate" type="box" size="{PLATE_HALF[0]:g} {PLATE_HALF[1]:g} {PLATE_HALF[2]:g}" pos="{plate}"
-          material="grid" rgba="0.6 0.6 0.7 1"/>
-  </worldbody>
-  <custom>
-    <numeric name="spawn_pads" size="{3 * len(pads)}" data="{data}"/>
-  </custom>
-  <include file="pairs_floor.xml"/>
-  <contact>
-{pairs}
-  </contact>
-</mujoco>
-"""
+{rough.mujoco_xml("course", "course.bin", f"{HALF_X:g} {HALF_Y:g} {hi - lo:.6g} 0.1", f"{lo:.6g}", data,
+                  len(pads), geoms=plate_geom, contact=pairs)}"""
 
 
 if __name__ == "__main__":

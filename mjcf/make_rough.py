@@ -146,20 +146,29 @@ def scene_xml(pads) -> str:
   spawn_pads: x y z of each pad centre (the env's reset picks one per episode,
   EnvConfig.spawn_pads). Same robot, board and options as scene_flat.xml.
 -->
-<mujoco model="go1 skateboard rough">
+{mujoco_xml("rough", "rough.png", size, f"{-BASE * LEVEL:g}", data, len(pads))}"""
+
+
+def mujoco_xml(name: str, file: str, size: str, floor_z: str, pads: str, n_pads: int,
+               geoms: str = "", contact: str = "") -> str:
+    """The ``<mujoco>`` element of a pad scene on the height field ``file`` (make_rough.py and
+    make_course.py): robot, board, floor, start pads, floor pairs, and any more ground
+    ``geoms`` and ``contact`` pairs (MJCF lines)."""
+    contact = f"\n  <contact>\n{contact}\n  </contact>" if contact else ""
+    return f"""<mujoco model="go1 skateboard {name}">
   <include file="go1.xml"/>
   <include file="world.xml"/>
   <asset>
-    <hfield name="rough" file="rough.png" size="{size}"/>
+    <hfield name="{name}" file="{file}" size="{size}"/>
   </asset>
   <worldbody>
-    <geom name="floor" type="hfield" hfield="rough" pos="0 0 {-BASE * LEVEL:g}" material="grid"
-          rgba="0.75 0.78 0.85 1"/>
+    <geom name="floor" type="hfield" hfield="{name}" pos="0 0 {floor_z}" material="grid"
+          rgba="0.75 0.78 0.85 1"/>{geoms}
   </worldbody>
   <custom>
-    <numeric name="spawn_pads" size="{3 * len(pads)}" data="{data}"/>
+    <numeric name="spawn_pads" size="{3 * n_pads}" data="{pads}"/>
   </custom>
-  <include file="pairs_floor.xml"/>
+  <include file="pairs_floor.xml"/>{contact}
 </mujoco>
 """
 

@@ -8,7 +8,6 @@ keyframes and the ground lookup of both pad scenes: tests/test_terrain.py.)
 """
 
 import dataclasses
-import importlib.util
 import re
 
 import jax
@@ -26,19 +25,10 @@ from dhal_jax.envs.sim import SceneIndex, load_scene, scene_path
 from dhal_jax.envs.skateboard import SkateboardEnv, keyframe_data
 from dhal_jax.envs.terrain import HeightField, spawn_pads, step_plate
 from dhal_jax.resources import mjcf_path
+from terrain_helpers import generator, hold_reset_pose
 from dhal_jax.sim2sim import apply_dr
 
-GLIDE_ACTION = (robot.GLIDE_POSE - robot.DEFAULT_POSE) / robot.ACTION_SCALE
-
-
-def _generator():
-    spec = importlib.util.spec_from_file_location("make_course", mjcf_path("make_course.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-mc = _generator()
+mc = generator("make_course")
 mr = mc.rough
 
 
@@ -184,17 +174,7 @@ def test_resets_on_long_ramp_and_step_pads_stand_on_the_terrain(course_env):
     wanted = [i for i, p in enumerate(pads) if kinds[p].startswith(("long", "step_up"))]
     assert {kinds[pads[i]] for i in wanted} >= {"step_up"} and any(kinds[pads[i]].startswith("long") for i in wanted)
     pick = np.array(wanted[:4])
-    state = jax.tree.map(lambda x: x[pick], states)
-    glide = np.asarray(state.info["contacts"].on_board[:, robot.LEGS.index("FR")]) > 0.5
-    action = jnp.asarray(np.where(glide[:, None], GLIDE_ACTION, 0.0), jnp.float32)
-    step_fn = jax.jit(jax.vmap(env.step))
-    for _ in range(10):
-        state = step_fn(state, action)
-        assert np.all(np.asarray(state.done) == 0.0)
-    assert np.all(np.asarray(state.info["contacts"].wheels) == 1.0)
-    assert np.all(np.asarray(state.metrics["physics_fault"]) == 0.0)
-    base = np.asarray(state.info["sim"].base_pos)
-    height = base[:, 2] - np.asarray(env.terrain.height(jnp.asarray(base[:, :2])))
+    height, _ = hold_reset_pose(env, jax.tree.map(lambda x: x[pick], states))
     assert np.all((0.18 < height) & (height < 0.3)), height
 
 

@@ -7,8 +7,6 @@ a margin; the uneven field's ground lookup (``HeightField``) agrees with the ray
 its PNG is ``mjcf/make_uneven.py``'s output.
 """
 
-import importlib.util
-
 import imageio.v3 as iio
 import jax.numpy as jnp
 import mujoco
@@ -19,6 +17,7 @@ from dhal_jax.envs.config import EnvConfig
 from dhal_jax.envs.sim import scene_path
 from dhal_jax.envs.terrain import HeightField
 from dhal_jax.resources import mjcf_path
+from terrain_helpers import generator
 
 _CFG = EnvConfig()
 RIDE = max(abs(v) for v in _CFG.cmd_vx_range) * _CFG.episode_length_s + 5.0    # m
@@ -75,7 +74,4 @@ def test_the_uneven_ground_lasts_the_ride_and_its_lookup_agrees():
 
 
 def test_the_uneven_png_is_the_generators_output():
-    spec = importlib.util.spec_from_file_location("make_uneven", mjcf_path("make_uneven.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    np.testing.assert_array_equal(iio.imread(mjcf_path("uneven.png")), module.height_map())
+    np.testing.assert_array_equal(iio.imread(mjcf_path("uneven.png")), generator("make_uneven").height_map())

@@ -9,7 +9,6 @@ the padless one bit for bit. One jitted ``vmap(step)`` over 4 envs (the compile 
 """
 
 import copy
-import importlib.util
 import re
 
 import imageio.v3 as iio
@@ -27,19 +26,12 @@ from dhal_jax.envs.sim import scene_path
 from dhal_jax.envs.skateboard import RESET_KEYS, SkateboardEnv, keyframe_data
 from dhal_jax.envs.terrain import HeightField, spawn_pads, step_plate
 from dhal_jax.resources import mjcf_path
+from terrain_helpers import generator, hold_reset_pose
 
 N_RESET = 16
-GLIDE_ACTION = (robot.GLIDE_POSE - robot.DEFAULT_POSE) / robot.ACTION_SCALE
 
 
-def _generator():
-    spec = importlib.util.spec_from_file_location("make_rough", mjcf_path("make_rough.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-mr = _generator()
+mr = generator("make_rough")
 
 
 def load(scene):
@@ -254,18 +246,8 @@ def test_a_few_steps_stand_on_the_terrain(env, resets):
         first.setdefault(pads[i], i)
     pick = np.array(list(first.values())[:4])
     state = jax.tree.map(lambda x: x[pick], resets)
-    glide = np.asarray(state.info["contacts"].on_board[:, robot.LEGS.index("FR")]) > 0.5
-    action = jnp.asarray(np.where(glide[:, None], GLIDE_ACTION, 0.0), jnp.float32)
-    step_fn = jax.jit(jax.vmap(env.step))
-    for _ in range(10):
-        state = step_fn(state, action)
-        assert np.all(np.asarray(state.done) == 0.0)
-    sim = state.info["sim"]
-    assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(sim))
-    assert np.all(np.asarray(state.info["contacts"].wheels) == 1.0)
-    assert np.all(np.asarray(state.metrics["physics_fault"]) == 0.0)
-    base = np.asarray(sim.base_pos)
-    height = base[:, 2] - np.asarray(env.terrain.height(jnp.asarray(base[:, :2])))
+    height, state = hold_reset_pose(env, state)
+    base = np.asarray(state.info["sim"].base_pos)
     assert np.all((0.18 < height) & (height < 0.3)), height
     np.testing.assert_allclose(base[:, :2], env.pads[pads[pick], :2], atol=0.05)
 
