@@ -140,28 +140,27 @@ def test_each_env_draws_its_step_height():
     assert all(np.array_equal(getattr(flat, f), getattr(same, f)) for f in ("friction", "rolling_force", "kp_scale"))
 
 
-def test_the_env_model_raises_the_plate_and_mjx_collides_with_it():
-    env = SkateboardEnv(EnvConfig(scene="course", obs_noise=False))
-    plate, half = env.plate
-    assert SkateboardEnv(EnvConfig(scene="rough")).plate is None
-    dr = nominal_dr(env.config)
-    on_plate = np.array([*env.mj_model.geom_pos[plate, :2], 0.0])
-    d = mjx.put_data(env.mj_model, keyframe_data(env.mj_model, "glide", on_plate))
-
-    gaps = jax.jit(lambda h: mjx.forward(env.env_model(dr.replace(step_height=h)), d)._impl.contact.dist)
-    low, high = np.asarray(gaps(jnp.float32(0.0))), np.asarray(gaps(jnp.float32(0.015)))
-    pair_rows = np.asarray(mjx.forward(env.model, d)._impl.contact.geom)
-    wheel_geoms = {env.mj_model.geom(w).id for w in robot.WHEEL_GEOMS}
-    on = np.array([int(g[0]) == plate or int(g[1]) == plate for g in pair_rows]) & \
-        np.array([int(g[0]) in wheel_geoms or int(g[1]) in wheel_geoms for g in pair_rows])
-    assert on.sum() >= 4
-    # the keyframe stands on z = 0: a 1.5 cm plate under it presses 1.5 cm into the wheels
-    assert np.min(high[on]) == pytest.approx(np.min(low[on]) - 0.015, abs=2e-3)
-
-
 @pytest.fixture(scope="module")
 def course_env():
     return SkateboardEnv(EnvConfig(scene="course", obs_noise=False))
+
+
+def test_the_env_model_raises_the_plate_and_mjx_collides_with_it(course_env):
+    env = course_env
+    plate, half = env.plate
+    assert SkateboardEnv(EnvConfig(scene="rough")).plate is None
+    dr = nominal_dr(env.config)
+    assert float(env.env_model(dr.replace(step_height=jnp.float32(0.012))).geom_pos[plate, 2]) == pytest.approx(
+        0.012 - half)
+    on_plate = np.array([*env.mj_model.geom_pos[plate, :2], 0.0])
+    d = mjx.put_data(env.mj_model, keyframe_data(env.mj_model, "glide", on_plate))
+    contacts = jax.jit(lambda h: mjx.forward(env.env_model(dr.replace(step_height=h)), d)._impl.contact)
+    low, high = contacts(jnp.float32(0.0)), contacts(jnp.float32(0.015))
+    wheels = {env.mj_model.geom(w).id for w in robot.WHEEL_GEOMS}
+    on = np.array([plate in g and bool(wheels & set(g)) for g in np.asarray(low.geom).tolist()])
+    assert on.sum() >= 4
+    # the keyframe stands on z = 0: a 1.5 cm plate under it presses 1.5 cm into the wheels
+    assert np.min(np.asarray(high.dist)[on]) == pytest.approx(np.min(np.asarray(low.dist)[on]) - 0.015, abs=2e-3)
 
 
 def test_resets_on_long_ramp_and_step_pads_stand_on_the_terrain(course_env):
