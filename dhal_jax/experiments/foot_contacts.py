@@ -19,6 +19,7 @@ import sys
 import mujoco
 import numpy as np
 
+from dhal_jax.cli import DEFAULT_COMMAND
 from dhal_jax.envs import robot
 from dhal_jax.eval import parser, run_cli
 from dhal_jax.runtime import configure_process
@@ -83,7 +84,7 @@ class FootProbe:
 
 
 def evaluate_feet(params, learner_config, env_config, scenario, episodes=5, seed=0, seconds=None,
-                  cycle_period=None, command=None, progress=None) -> dict:
+                  cycle_period=None, command=DEFAULT_COMMAND, progress=None) -> dict:
     """``sim2sim.evaluate_c`` of the scenario with the ``FootProbe`` report as ``feet``."""
     probe = FootProbe()
 
@@ -92,9 +93,8 @@ def evaluate_feet(params, learner_config, env_config, scenario, episodes=5, seed
         if progress is not None:
             progress(done, total)
 
-    kwargs = {} if command is None else {"command": command}
     summary = evaluate_c(params, learner_config, env_config, scenario, episodes, seed, seconds,
-                         cycle_period, on_substep=probe, progress=each, **kwargs)
+                         cycle_period, command, on_substep=probe, progress=each)
     return {**summary, "feet": probe.report()}
 
 
