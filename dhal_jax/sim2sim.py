@@ -31,7 +31,7 @@ from dhal_jax.envs.phase import phase_init, phase_step, phase_value
 from dhal_jax.envs.randomization import rolling_friction_force, sample_dr
 from dhal_jax.envs.sim import SceneIndex, load_scene
 from dhal_jax.envs.skateboard import RESET_KEYS
-from dhal_jax.envs.terrain import HeightField, ground_under_feet, step_plate
+from dhal_jax.envs.terrain import HeightField, ground_under_feet
 from dhal_jax.envs.termination import CAUSES, termination_causes
 from dhal_jax.envs.types import SimFrame
 from dhal_jax.eval import check_episodes, parser, run_cli, scenario_config, summarize
@@ -94,9 +94,9 @@ def apply_dr(model, base, idx: SceneIndex, dr) -> None:
     model.pair_friction[:, :2] = float(dr.friction)
     model.body_mass[idx.trunk] = base.body_mass[idx.trunk] + float(dr.added_mass)
     model.body_ipos[idx.trunk] = base.body_ipos[idx.trunk] + np.asarray(dr.com_offset)
-    plate = step_plate(base)
-    if plate is not None:               # the course scene's box step
-        model.geom_pos[plate[0], 2] = float(dr.step_height) - plate[1]
+    if idx.plate is not None:           # the course scene's box step
+        plate, half = idx.plate
+        model.geom_pos[plate, 2] = float(dr.step_height) - half
 
 
 def _observe(cfg, terrain, sim, contacts, phase, command, last_action, dr, key, history):

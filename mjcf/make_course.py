@@ -56,6 +56,7 @@ HALF_Y = CORE_HALF[1] + max(LONG_PATCH, STEP_STRIP) + MARGIN             # 34 m
 NX = int(round(2 * HALF_X / CELL)) + 1
 NY = int(round(2 * HALF_Y / CELL)) + 1
 N_LONG = int(round(LONG_PATCH / CELL)) + 1
+PLATE_XY = (0.0, STEP_Y)                                 # m, the step plate's centre
 
 
 def long_centres() -> np.ndarray:
@@ -74,12 +75,8 @@ def long_patch(kind: str) -> np.ndarray:
     return rise - LONG_RAMP * slope if kind.startswith("long_up") else LONG_RAMP * slope - rise
 
 
-def plate_centre() -> np.ndarray:
-    return np.array([0.0, STEP_Y])
-
-
 def step_pads() -> list:
-    x0 = plate_centre()[0] - PLATE_HALF[0]
+    x0 = PLATE_XY[0] - PLATE_HALF[0]
     return [("step_up", x0 - gap, STEP_Y + dy, 0.0) for gap in STEP_PAD_GAPS for dy in STEP_PAD_YS]
 
 
@@ -122,7 +119,7 @@ def scene_xml(z: np.ndarray, pads) -> str:
     table = "\n".join(f"    {kind:<16} x {x:6.1f}  y {y:6.1f}  pad z {h:+.4f}" for kind, x, y, h in pads)
     data = "  ".join(f"{x:g} {y:g} {h:.6f}" for _, x, y, h in pads)
     lo, hi = float(z.min()), float(z.max())
-    px, py = plate_centre()
+    px, py = PLATE_XY
     plate_geom = (f'\n    <geom name="step_plate" type="box" size="{PLATE_HALF[0]:g} {PLATE_HALF[1]:g} {PLATE_HALF[2]:g}" '
                   f'pos="{px:g} {py:g} {STEP_HEIGHT - PLATE_HALF[2]:g}"\n          material="grid" rgba="0.6 0.6 0.7 1"/>')
     pairs = "\n".join(

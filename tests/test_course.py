@@ -63,12 +63,7 @@ def test_files_are_the_generators_deterministic_output(model):
 def test_the_core_is_the_rough_scene(field):
     rough = HeightField.of_floor(mujoco.MjModel.from_xml_path(str(scene_path("rough"))))
     half = [int(round(h / mc.CELL)) for h in mc.CORE_HALF]
-    ix = int(round(mc.HALF_X / mc.CELL)) - half[0], int(round(mc.HALF_X / mc.CELL)) + half[0] + 1
-    iy = int(round(mc.HALF_Y / mc.CELL)) - half[1], int(round(mc.HALF_Y / mc.CELL)) + half[1] + 1
-    core = np.asarray(field.z)[iy[0]:iy[1], ix[0]:ix[1]]
-    rx, ry = int(round(mr.HALF_X / mr.CELL)), int(round(mr.HALF_Y / mr.CELL))
-    ref = np.asarray(rough.z)[ry - half[1]:ry + half[1] + 1, rx - half[0]:rx + half[0] + 1]
-    np.testing.assert_allclose(core, ref, atol=1e-5)
+    np.testing.assert_allclose(around(field, 0.0, 0.0, *half), around(rough, 0.0, 0.0, *half), atol=1e-5)
 
 
 def test_long_ramps_have_the_test_slopes_angle_and_length(field):

@@ -19,6 +19,7 @@ from dhal_jax.envs.mjx_quiet import mjx
 
 from dhal_jax.config_utils import check
 from dhal_jax.envs import robot
+from dhal_jax.envs.terrain import step_plate
 from dhal_jax.envs.types import SimFrame
 from dhal_jax.resources import mjcf_path
 
@@ -89,6 +90,7 @@ class SceneIndex:
     force_geom: np.ndarray     # (16,) geom of each SimFrame force entry:
                                # foot_board 4 | foot_ground 4 | wheel_ground 4 | collision 4
     force_other: np.ndarray    # (16, ngeom) bool: contacts of force_geom with these geoms count
+    plate: object = None       # (geom id, half height) of the course scene's step plate, or None
 
     @staticmethod
     def build(model: mujoco.MjModel) -> "SceneIndex":
@@ -118,6 +120,7 @@ class SceneIndex:
             targets=_ids(model, site, robot.TARGET_SITES),
             force_geom=np.concatenate([feet, feet, wheels, collision]),
             force_other=np.stack(other),
+            plate=step_plate(model),
         )
 
 

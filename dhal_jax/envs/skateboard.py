@@ -51,7 +51,7 @@ from dhal_jax.envs.phase import phase_init, phase_step, phase_value
 from dhal_jax.envs.randomization import rolling_friction_force, sample_dr
 from dhal_jax.envs.rewards import GROUPS, TERM_WEIGHTS, compute_rewards
 from dhal_jax.envs.sim import SceneIndex, body_linvel, load_scene, read_frame
-from dhal_jax.envs.terrain import HeightField, ground_under_feet, spawn_pads, step_plate
+from dhal_jax.envs.terrain import HeightField, ground_under_feet, spawn_pads
 from dhal_jax.envs.termination import CAUSES, any_failure, termination_causes
 from dhal_jax.envs.types import ObsSpec, State
 
@@ -104,7 +104,7 @@ class SkateboardEnv:
         # start pads (P, 3) or None; the reset poses are (2, ...) without pads, else (P, 2, ...)
         self.pads = spawn_pads(self.mj_model) if config.spawn_pads else None
         self.terrain = HeightField.of_floor(self.mj_model)
-        self.plate = step_plate(self.mj_model)      # (geom, half height) or None
+        self.plate = self.idx.plate                 # (geom, half height) or None
 
         def poses(offset=None):
             return _stack([mjx.put_data(self.mj_model, keyframe_data(self.mj_model, k, offset))
