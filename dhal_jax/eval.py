@@ -38,8 +38,9 @@ detachments and detachment_causes, abrupt_motions and abrupt_causes (episodes pe
 ``criteria`` criterion), failed_conditions (episodes failing each of ``SUCCESS_CONDITIONS``),
 mode_alignment (share of glide-phase steps in the dominant glide mode plus
 push-phase steps outside it; also per phase), glide_mode_by_support (share of steps in the
-dominant glide mode per support state of the right feet, ``support_states``) and mean board
-cycles; the command line adds the ``seed``. Bad input prints one ``error: ...`` line and
+dominant glide mode per support state of the right feet, ``support_states``), mean board
+cycles and max_touching_contacts (the most contact slots that touched in one physics
+substep, the env's ``touching_contacts``; None in C MuJoCo); the command line adds the ``seed``. Bad input prints one ``error: ...`` line and
 exits with status 2.
 """
 
@@ -216,6 +217,8 @@ def summarize(initial: dict, rec: dict) -> dict:
         "glide_mode_by_support": {k: _ratio((alive & m & in_glide).sum(), (alive & m).sum())
                                   for k, m in support_states(rec).items()},
         "mean_episode_s": float(ep["alive_steps"].mean() * rec["time"][0, 0]),  # time[0] = dt
+        "max_touching_contacts": (int(rec["touching_contacts"][alive].max(initial=0))
+                                  if "touching_contacts" in rec else None),
     }
 
 

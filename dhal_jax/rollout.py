@@ -19,7 +19,8 @@ from state ``t`` to ``t + 1``:
   indicators, and the SimFrame-like pose: ``qpos``, ``base_pos``, ``base_quat``,
   ``base_linvel_body``, ``base_linvel`` (world frame), ``base_angvel`` (body frame, the
   gyro), ``deck_pos``, ``deck_quat``, ``q``, ``qd``, ``tau``, contacts
-  ``foot_board_contact``, ``foot_ground_contact``, ``wheel_contact``;
+  ``foot_board_contact``, ``foot_ground_contact``, ``wheel_contact``, ``touching_contacts``
+  (the env's metric);
 - ``time``: (t + 1) x control_dt.
 
 ``run_episodes`` runs more envs than one rollout should hold in batches of at most
@@ -117,6 +118,7 @@ def _record(state, nxt, action, info, extras, t, dt) -> dict:
         "reward_terms": jnp.stack([nxt.metrics[k] for k in REWARD_TERMS], axis=-1),
         "done": nxt.done, "truncation": nxt.info["truncation"],
         "failure_causes": jnp.stack([nxt.metrics[k] for k in FAILURE_METRICS], axis=-1),
+        "touching_contacts": nxt.metrics["touching_contacts"],
     }
     rec.update(extras)
     return rec

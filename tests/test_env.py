@@ -75,8 +75,11 @@ def test_reset_and_step_match_obs_spec(env, pair, step_fn):
     assert jax.tree.structure(pair) == jax.tree.structure(out) and all(jax.tree.leaves(same))
     for name in ("glide/feet_on_board", "push/lin_vel", "sim2real/torques", "phase", "physics_fault",
                  "episode_length", "glide_indicator", "push_indicator", "termination/trunk_tilt",
-                 "termination/board_tilt", "termination/yaw_diff"):
+                 "termination/board_tilt", "termination/yaw_diff", "touching_contacts", "contacts_at_limit"):
         assert name in out.metrics
+    # the wheels stand on the floor; no limit, so never at it
+    assert np.all(np.asarray(out.metrics["touching_contacts"]) >= 4)
+    assert not np.asarray(out.metrics["contacts_at_limit"]).any()
     assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(out.obs))
 
 

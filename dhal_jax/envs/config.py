@@ -66,6 +66,12 @@ class EnvConfig:
     # holds it by the cells' side faces where MJX pushes it up (docs/results.md). 0.01 = 2 sim_dt
     # is the stiffest MuJoCo advises.
     foot_ground_timeconst: float = 0.02
+    # Contact slots MJX keeps per step (its ``max_contact_points``): the K most penetrating of
+    # the scene's slots (rough: 34, course: 41), so the solver builds fewer constraint rows. A
+    # slot that does not touch adds a zero row, so the world is unchanged (to float rounding)
+    # while at most K slots touch; metric ``touching_contacts`` shows how many do. 0, or K at
+    # or above the scene's slots (flat: 13 without trunk-floor): all slots.
+    max_contacts: int = 0
     # --- commands ---
     cmd_vx_range: tuple = (-1.6, 1.6)
     cmd_yaw_range: tuple = (-0.8, 0.8)
@@ -153,6 +159,8 @@ class EnvConfig:
               f"contact_pairs_off must be contact pair names, got {self.contact_pairs_off!r}")
         check(self.foot_ground_timeconst >= 2 * self.sim_dt,
               f"foot_ground_timeconst must be >= 2 sim_dt ({2 * self.sim_dt:g} s), got {self.foot_ground_timeconst}")
+        check(isinstance(self.max_contacts, int) and self.max_contacts >= 0,
+              f"max_contacts must be an integer >= 0 (0: every contact slot), got {self.max_contacts!r}")
         check(self.fault_max_qvel > 0, f"fault_max_qvel must be > 0, got {self.fault_max_qvel}")
         check(self.fault_max_position > 0, f"fault_max_position must be > 0, got {self.fault_max_position}")
         check(0.0 <= self.glide_reset_fraction <= 1.0,

@@ -36,16 +36,14 @@ def scene_path(scene: str):
 def load_scene(cfg) -> mujoco.MjModel:
     """MjModel of ``cfg.scene`` with the EnvConfig's timestep, solver and its iterations and
     the free feet's ground-contact time constant, less the contact pairs
-    ``cfg.contact_pairs_off`` (ConfigError naming any the scene lacks)."""
+    ``cfg.contact_pairs_off`` (ConfigError naming any the scene lacks), keeping at most
+    ``cfg.max_contacts`` contact slots in MJX (all of a scene that has no more)."""
     path = str(scene_path(cfg.scene))
-    if cfg.contact_pairs_off:
+    if cfg.contact_pairs_off or cfg.max_contacts:
         spec = mujoco.MjSpec.from_file(path)
-        pairs = {p.name: p for p in spec.pairs}
-        unknown = [n for n in cfg.contact_pairs_off if n not in pairs]
-        check(not unknown, f"scene {cfg.scene!r} has no contact pair {', '.join(unknown)}; "
-                           f"its pairs: {', '.join(pairs)}")
-        for name in set(cfg.contact_pairs_off):
-            spec.delete(pairs[name])
+        _drop_pairs(spec, cfg)
+        if cfg.max_contacts:
+            _limit_contacts(spec, cfg.max_contacts)
         model = spec.compile()
     else:
         model = mujoco.MjModel.from_xml_path(path)
@@ -55,6 +53,29 @@ def load_scene(cfg) -> mujoco.MjModel:
     model.opt.ls_iterations = cfg.solver_ls_iterations
     model.pair_solref[foot_ground_pairs(model), 0] = cfg.foot_ground_timeconst
     return model
+
+
+def _drop_pairs(spec: mujoco.MjSpec, cfg) -> None:
+    pairs = {p.name: p for p in spec.pairs}
+    unknown = [n for n in cfg.contact_pairs_off if n not in pairs]
+    check(not unknown, f"scene {cfg.scene!r} has no contact pair {', '.join(unknown)}; "
+                       f"its pairs: {', '.join(pairs)}")
+    for name in set(cfg.contact_pairs_off):
+        spec.delete(pairs[name])
+
+
+def _limit_contacts(spec: mujoco.MjSpec, limit: int) -> None:
+    """MJX's numeric ``max_contact_points`` = ``limit`` where the scene has more slots, made
+    the model's first numeric: MJX reads it from ``numeric_data`` at the numeric's id, which
+    is its address only then."""
+    if mjx.make_data(spec.compile())._impl.contact.dist.shape[0] <= limit:
+        return
+    numerics = [(n.name, list(n.data)) for n in spec.numerics]
+    for n in list(spec.numerics):
+        spec.delete(n)
+    for name, data in [("max_contact_points", [limit]), *numerics]:
+        numeric = spec.add_numeric()
+        numeric.name, numeric.data = name, data
 
 
 def foot_ground_pairs(model: mujoco.MjModel) -> np.ndarray:
@@ -130,6 +151,17 @@ def contact_normal_forces(d: mjx.Data) -> jnp.ndarray:
     addr = contact.efc_address
     edges = d._impl.efc_force[jnp.maximum(addr, 0)[:, None] + jnp.arange(PYRAMID_EDGES)[None]]
     return jnp.where(addr >= 0, edges.sum(-1), 0.0)
+
+
+def touching_contacts(d: mjx.Data) -> jnp.ndarray:
+    """Contact slots of the MJX contact list that touch (penetrate beyond their margin)."""
+    contact = d._impl.contact
+    return jnp.sum(contact.dist - contact.includemargin < 0).astype(jnp.int32)
+
+
+def at_contact_limit(touching, limit: int):
+    """1 where ``touching`` slots reached ``limit`` (``EnvConfig.max_contacts``; 0: no limit)."""
+    return jnp.asarray(limit > 0) & (jnp.asarray(touching) >= limit)
 
 
 def body_linvel(d: mjx.Data, body: int, root: int) -> jnp.ndarray:

@@ -33,6 +33,10 @@ everywhere. The ground height of the critic's feet heights and of push/feet_dist
 floor's height field under each foot where the scene has one (``terrain.HeightField``), else 0.
 The course scene's box step (``terrain.step_plate``) stands ``dr.step_height`` above the
 ground in each env's model (``env_model``).
+
+Metric ``touching_contacts`` is the most contact slots that touched in one substep of the
+step; with ``max_contacts`` K > 0, ``contacts_at_limit`` is 1 where it reached K (MJX then
+may have dropped a touching contact: the only case in which the limit changes the world).
 """
 
 import jax
@@ -50,7 +54,8 @@ from dhal_jax.envs.observations import (CLEAN_FRAME_SIZE, CRITIC_SIZE, CRITIC_SL
 from dhal_jax.envs.phase import phase_init, phase_step, phase_value
 from dhal_jax.envs.randomization import rolling_friction_force, sample_dr
 from dhal_jax.envs.rewards import GROUPS, TERM_WEIGHTS, compute_rewards
-from dhal_jax.envs.sim import SceneIndex, body_linvel, load_scene, read_frame
+from dhal_jax.envs.sim import (SceneIndex, at_contact_limit, body_linvel, load_scene, read_frame,
+                              touching_contacts)
 from dhal_jax.envs.terrain import HeightField, ground_under_feet, spawn_pads
 from dhal_jax.envs.termination import CAUSES, any_failure, termination_causes
 from dhal_jax.envs.types import ObsSpec, State
@@ -143,14 +148,16 @@ class SkateboardEnv:
         return mjx.step(model, d.replace(ctrl=ctrl, xfrc_applied=xfrc))
 
     def physics(self, d, dr, prev_target, target):
-        """``cfg.decimation`` substeps of the per-env model (a ``lax.scan``)."""
+        """``cfg.decimation`` substeps of the per-env model (a ``lax.scan``); returns the data
+        and the most contact slots that touched in one substep (``touching_contacts``)."""
         model = self.env_model(dr)
 
         def body(d, i):
-            return self._substep(model, d, i, prev_target, target, dr), None
+            d = self._substep(model, d, i, prev_target, target, dr)
+            return d, touching_contacts(d)
 
-        d, _ = jax.lax.scan(body, d, jnp.arange(self.config.decimation))
-        return d
+        d, touching = jax.lax.scan(body, d, jnp.arange(self.config.decimation))
+        return d, jnp.max(touching)
 
     def fault(self, d, sim) -> jax.Array:
         """A physics fault after a step: a non-finite state, or one blown up beyond any motion
@@ -183,10 +190,11 @@ class SkateboardEnv:
         dynamics = jnp.concatenate([clean_frame(sim, pv), contacts.free_feet])
         return actor, critic, dynamics
 
-    def _metrics(self, terms, phase, command, physics_fault, episode_length, causes):
+    def _metrics(self, terms, phase, command, physics_fault, episode_length, causes, touching):
         out = dict(terms)
         out.update(phase=phase_value(phase, command, self.config), glide_indicator=phase.glide,
-                   push_indicator=phase.push, physics_fault=physics_fault, episode_length=episode_length)
+                   push_indicator=phase.push, physics_fault=physics_fault, episode_length=episode_length,
+                   touching_contacts=touching, contacts_at_limit=at_contact_limit(touching, self.config.max_contacts))
         out.update({f"termination/{c}": causes[c] for c in CAUSES})
         return {k: jnp.asarray(v, jnp.float32) for k, v in out.items()}
 
@@ -230,7 +238,7 @@ class SkateboardEnv:
         return State(pipeline_state=d, obs={"actor": actor, "critic": critic, "dynamics": dynamics},
                      reward={g: zero for g in GROUPS}, done=zero,
                      metrics=self._metrics(terms, phase, command, zero, info["step"].astype(jnp.float32),
-                                           {c: zero for c in CAUSES}),
+                                           {c: zero for c in CAUSES}, zero),
                      info=info)
 
     def step(self, state: State, action) -> State:
@@ -246,7 +254,7 @@ class SkateboardEnv:
         target = jnp.asarray(robot.DEFAULT_POSE) + robot.ACTION_SCALE * action
         d = self._push(state.pipeline_state, info["step"], k_push)
         with jax.named_scope("physics"):
-            d = self.physics(d, info["dr"], info["target"], target)
+            d, touching = self.physics(d, info["dr"], info["target"], target)
         sim = read_frame(d, self.idx)
         bad = self.fault(d, sim)
         sim = _select(bad, fresh.info["sim"], sim)
@@ -280,7 +288,7 @@ class SkateboardEnv:
         obs = {"actor": jnp.where(done, fresh.obs["actor"], actor),
                "critic": jnp.where(done, fresh.obs["critic"], critic), "dynamics": dynamics}
         metrics = self._metrics(terms, phase, info["command"], bad.astype(jnp.float32),
-                                step.astype(jnp.float32), causes)
+                                step.astype(jnp.float32), causes, touching)
         return State(pipeline_state=_select(done, fresh.pipeline_state, d), obs=obs,
                      reward={g: jnp.asarray(reward[g], jnp.float32) for g in GROUPS},
                      done=done.astype(jnp.float32), metrics=metrics, info=new_info)

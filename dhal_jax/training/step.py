@@ -97,7 +97,7 @@ def _stack_groups(d: dict):
 
 def is_count_metric(key: str) -> bool:
     """Env metrics logged as counts per iteration (summed over envs and steps), not means."""
-    return key == "physics_fault" or key.startswith("termination/")
+    return key in ("physics_fault", "contacts_at_limit") or key.startswith("termination/")
 
 
 def rollout_step(params, k_roll, env_ids, env, lcfg, carry, t):
