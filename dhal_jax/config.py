@@ -91,9 +91,11 @@ PRESETS = {
     # rough patches' ramps run 1.8 m) and a vertical box step of 1-2 cm (the height field's steps
     # rise over a 0.1 m cell, a ramp to a wheel), where recipe_rough misses its targets; and
     # stiffer foot contacts: at MuJoCo's default a stamping foot sinks 3-5 cm, which decides the
-    # step scenario and the C MuJoCo uneven ground (docs/results.md).
+    # step scenario and the C MuJoCo uneven ground (docs/results.md); and MJX's 20 deepest of the
+    # course's 41 contact slots, the same world while at most 20 touch (the shipped policy there:
+    # at most 18), with 94 constraint rows instead of 178 (docs/benchmarks.md).
     "recipe_course": dict(_RECIPE, env={**_RECIPE["env"], "scene": "course", "contact_pairs_off": ("trunk-floor",),
-                                        "foot_ground_timeconst": 0.01}),
+                                        "foot_ground_timeconst": 0.01, "max_contacts": 20}),
     # Runs the real MJX world end to end on a 2-core CPU in a few minutes.
     "smoke": dict(env_name="skateboard", num_envs=8, num_steps=24, iterations=6, chunk=2,
                   checkpoint_every=4, env={}, learner={"num_minibatches": 2, "num_epochs": 2}),

@@ -174,11 +174,12 @@ def test_resets_on_long_ramp_and_step_pads_stand_on_the_terrain(course_env):
 
 def test_recipe_course_is_recipe_rough_on_the_course():
     rough, course = build_config("recipe_rough"), build_config("recipe_course")
-    assert course.env == dataclasses.replace(rough.env, scene="course", foot_ground_timeconst=0.01)
+    assert course.env == dataclasses.replace(rough.env, scene="course", foot_ground_timeconst=0.01, max_contacts=20)
     assert dataclasses.replace(course, preset="recipe_rough", env=rough.env) == rough
     lean = load_scene(course.env)
     names = [lean.pair(i).name for i in range(lean.npair)]
     assert "trunk-floor" not in names and sum(n.endswith("-step_plate") for n in names) == 7
+    assert mjx.make_data(lean)._impl.contact.dist.shape[0] == 20
 
 
 def test_sim2sim_raises_the_plate_as_the_env_does():
