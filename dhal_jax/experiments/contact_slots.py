@@ -8,13 +8,14 @@ MJX builds constraint rows for every contact slot of the scene's pairs, touching
 contributes a zero row, so the world is unchanged while at most K slots touch. This runs
 the policy (default: the shipped one) in its training world (its env config, domain
 randomisation and command ranges, every slot kept whatever its ``max_contacts``; ``env.``
-overrides change it, e.g. ``env.scene=course``) and reports the distribution of the env's ``touching_contacts`` (the most slots that
-touched in one physics substep of a control step) over the live steps: a histogram, the
-99.9th percentile and the maximum, and for each K of ``--limits`` the share of steps that
-reach K (where MJX could drop a touching contact), with the constraint rows and XLA's
-operation count of one ``mjx.step`` at that K (``physics_cost.step_cost``: counts, not
-times). The evaluation scenarios report their own maximum (``max_touching_contacts`` in
-``dhal_jax.eval``'s JSON). Bad input prints one ``error: ...`` line and exits with status 2.
+overrides change it, e.g. ``env.scene=course``) and reports the distribution of the env's
+``touching_contacts`` (the most slots that touched in one physics substep of a control
+step) over the live steps: a histogram, the 99.9th percentile and the maximum, and for each
+K of ``--limits`` the share of steps that reach K (where MJX could drop a touching contact),
+with the constraint rows and XLA's operation count of one ``mjx.step`` at that K
+(``physics_cost.step_cost``: counts, not times). The evaluation scenarios report their own
+maximum (``max_touching_contacts`` in ``dhal_jax.eval``'s JSON). Bad input prints one
+``error: ...`` line and exits with status 2.
 """
 
 import dataclasses
