@@ -40,8 +40,8 @@ mode_alignment (share of glide-phase steps in the dominant glide mode plus
 push-phase steps outside it; also per phase), glide_mode_by_support (share of steps in the
 dominant glide mode per support state of the right feet, ``support_states``), mean board
 cycles and max_touching_contacts (the most contact slots that touched in one physics
-substep, the env's ``touching_contacts``; None in C MuJoCo); the command line adds the ``seed``. Bad input prints one ``error: ...`` line and
-exits with status 2.
+substep, the env's ``touching_contacts``; None in C MuJoCo); the command line adds the
+``seed``. Bad input prints one ``error: ...`` line and exits with status 2.
 """
 
 import argparse
