@@ -65,11 +65,9 @@ def _drop_pairs(spec: mujoco.MjSpec, cfg) -> None:
 
 
 def _limit_contacts(spec: mujoco.MjSpec, limit: int) -> None:
-    """MJX's numeric ``max_contact_points`` = ``limit`` where the scene has more slots, made
-    the model's first numeric: MJX reads it from ``numeric_data`` at the numeric's id, which
-    is its address only then."""
-    if mjx.make_data(spec.compile())._impl.contact.dist.shape[0] <= limit:
-        return
+    """MJX's numeric ``max_contact_points`` = ``limit`` (MJX keeps every slot of a scene that
+    has no more), made the model's first numeric: MJX reads it from ``numeric_data`` at the
+    numeric's id, which is its address only then."""
     numerics = [(n.name, list(n.data)) for n in spec.numerics]
     for n in list(spec.numerics):
         spec.delete(n)
