@@ -238,9 +238,10 @@ def test_sigkill_at_any_moment_then_resume_is_bit_identical(tmp_path, abstract_s
     assert proc.wait_for("compiling")
     proc.kill()
     assert check_nothing_corrupt(killed, abstract_state) == []
-    # 2: mid-chunk (or in the checkpoint after it), some time after the first chunk's progress
+    # 2: mid-chunk (or in a checkpoint write), some time after the second chunk's progress: the
+    # first chunk's checkpoint is on disk by then (a save waits for the one before it)
     proc = Trainer("--resume", str(killed))
-    assert proc.wait_for("it 2/")
+    assert proc.wait_for("it 4/")
     assert any("no checkpoint in" in line and "starting from iteration 0" in line for line in proc.lines)
     time.sleep(rng.uniform(0.0, 0.5))
     proc.kill()

@@ -9,8 +9,11 @@ A run directory holds ``checkpoints/<iteration>/`` with three orbax items:
   (path, shape, dtype of every train-state leaf) used to reject a mismatching restore with
   one clear line.
 
-Orbax writes each checkpoint into a temporary folder and renames it when complete, so a run
-killed mid-save leaves the previous checkpoint intact (a writing ``Checkpointer`` removes such
+A writing ``Checkpointer`` saves asynchronously: ``save`` returns once the arrays are copied
+off the device and orbax writes the files in the background while training goes on; the next
+``save``, ``wait`` or ``close`` (and any query of the steps) waits for it, and a write that
+failed in the background is raised there. Orbax writes each checkpoint into a temporary folder
+and renames it when complete, so a run killed mid-save leaves the previous checkpoint intact (a writing ``Checkpointer`` removes such
 leftover folders when it opens). A checkpoint past ``keep`` is first renamed into
 ``.deleted/`` and then removed, so a kill during the removal leaves no half-deleted checkpoint
 among the listed ones. Usage::
@@ -107,9 +110,15 @@ def _silence_leftovers() -> None:
     warnings.filterwarnings("ignore", message=r"coroutine .* was never awaited", category=RuntimeWarning)
 
 
+#: Orbax's log reports of a failed background write, which ``Checkpointer.wait`` raises instead.
+WORKER_FAILURES = ("_SignalingThread.run() raised an exception", "in background save thread",
+                   "Save Finalize thread (save_finalize) failed")
+
+
 def _drop_worker_failure(record: logging.LogRecord) -> bool:
-    """Logging filter: False for orbax's "<worker thread> raised an exception" reports."""
-    return "_SignalingThread.run() raised an exception" not in record.getMessage()
+    """Logging filter: False for orbax's reports of a failed write in a worker thread."""
+    message = record.getMessage()
+    return not any(m in message for m in WORKER_FAILURES)
 
 
 def _is_closed_loop_error(error) -> bool:
@@ -132,19 +141,26 @@ class Checkpointer:
     def __init__(self, directory, keep: int = 3, create: bool = True, read_only: bool = False):
         self.directory = Path(directory).resolve()
         options = ocp.CheckpointManagerOptions(
-            max_to_keep=keep, create=create and not read_only, enable_async_checkpointing=False,
+            max_to_keep=keep, create=create and not read_only, enable_async_checkpointing=not read_only,
             cleanup_tmp_directories=not read_only, todelete_subdir=DELETED)
         self._manager = ocp.CheckpointManager(self.directory, item_names=ITEMS, options=options)
+        self._writing = None      # the step whose files are being written in the background
+        if not read_only:         # a failed background write is raised by wait(), not logged
+            logging.getLogger("absl").addFilter(_drop_worker_failure)
 
     def latest_step(self):
+        self.wait()
         return self._manager.latest_step()
 
     def all_steps(self) -> list:
+        self.wait()
         return list(self._manager.all_steps())
 
     def save(self, step: int, train_state, policy_params, meta: dict) -> None:
-        """Write checkpoint ``step`` (whole or not at all); ``CheckpointError`` when it cannot
-        be written (a full disk, say), the checkpoints before it kept."""
+        """Start writing checkpoint ``step`` (whole or not at all) and return once its arrays
+        are off the device; ``CheckpointError`` when it, or the save before it, cannot be
+        written (a full disk, say), the checkpoints before that kept."""
+        self.wait()
         meta = dict(meta, step=int(step), layout=layout(train_state))
         with _quiet_orbax():
             try:
@@ -152,10 +168,21 @@ class Checkpointer:
                     train_state=ocp.args.StandardSave(_nonempty_leaves(train_state)),
                     policy=ocp.args.StandardSave(policy_params),
                     meta=ocp.args.JsonSave(meta)))
-                self._manager.wait_until_finished()
             except Exception as e:  # noqa: BLE001 - orbax and tensorstore raise many kinds
-                raise CheckpointError(f"cannot write checkpoint {self.directory / str(step)}: "
-                                      f"{_os_error(e) or _first_line(e)}") from None
+                raise _write_error(self.directory / str(step), e) from None
+        self._writing = int(step)
+
+    def wait(self) -> None:
+        """Block until the checkpoint being written is on disk; ``CheckpointError`` if its
+        write failed."""
+        if self._writing is None:
+            return
+        step, self._writing = self._writing, None
+        with _quiet_orbax():
+            try:
+                self._manager.wait_until_finished()
+            except Exception as e:  # noqa: BLE001 - raised from orbax's background write
+                raise _write_error(self.directory / str(step), e) from None
         shutil.rmtree(self.directory / DELETED, ignore_errors=True)
 
     def discard_after(self, step: int) -> None:
@@ -237,7 +264,11 @@ class Checkpointer:
         return params, meta
 
     def close(self) -> None:
-        self._manager.close()
+        """Finish the checkpoint being written (``CheckpointError`` if it fails), then close."""
+        try:
+            self.wait()
+        finally:
+            self._manager.close()
 
 
 def _size(x) -> int:
@@ -250,6 +281,10 @@ def _size(x) -> int:
 def _empty_like(x):
     sharding = getattr(x, "sharding", None)
     return jax.device_put(jnp.zeros(x.shape, x.dtype), sharding) if sharding else jnp.zeros(x.shape, x.dtype)
+
+
+def _write_error(path: Path, e: Exception) -> CheckpointError:
+    return CheckpointError(f"cannot write checkpoint {path}: {_os_error(e) or _first_line(e)}")
 
 
 def _os_error(e: Exception) -> str:
