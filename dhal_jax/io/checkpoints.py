@@ -10,11 +10,11 @@ A run directory holds ``checkpoints/<iteration>/`` with three orbax items:
   one clear line.
 
 A writing ``Checkpointer`` saves asynchronously: ``save`` returns once the arrays are copied
-off the device and orbax writes the files in the background while training goes on; the next
-``save``, ``wait`` or ``close`` (and any query of the steps) waits for it, and a write that
-failed in the background is raised there. Orbax writes each checkpoint into a temporary folder
-and renames it when complete, so a run killed mid-save leaves the previous checkpoint intact (a writing ``Checkpointer`` removes such
-leftover folders when it opens). A checkpoint past ``keep`` is first renamed into
+off the device, and orbax writes the files in the background while training goes on; the
+next ``save``, ``wait`` or ``close`` (and any query of the steps) waits for it, and a write
+that failed in the background is raised there. Orbax writes each checkpoint into a temporary
+folder and renames it when complete, so a run killed mid-save leaves the previous checkpoint
+intact (a writing ``Checkpointer`` removes such leftover folders when it opens). A checkpoint past ``keep`` is first renamed into
 ``.deleted/`` and then removed, so a kill during the removal leaves no half-deleted checkpoint
 among the listed ones. Usage::
 
