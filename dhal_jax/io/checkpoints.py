@@ -14,9 +14,9 @@ off the device, and orbax writes the files in the background while training goes
 next ``save``, ``wait`` or ``close`` (and any query of the steps) waits for it, and a write
 that failed in the background is raised there. Orbax writes each checkpoint into a temporary
 folder and renames it when complete, so a run killed mid-save leaves the previous checkpoint
-intact (a writing ``Checkpointer`` removes such leftover folders when it opens). A checkpoint past ``keep`` is first renamed into
-``.deleted/`` and then removed, so a kill during the removal leaves no half-deleted checkpoint
-among the listed ones. Usage::
+intact (a writing ``Checkpointer`` removes such leftover folders when it opens). A checkpoint
+past ``keep`` is first renamed into ``.deleted/`` and then removed, so a kill during the
+removal leaves no half-deleted checkpoint among the listed ones. Usage::
 
     ckpt = Checkpointer(run_dir / "checkpoints", keep=3)
     ckpt.save(step, train_state, train_state.learner.params.network, {"config": cfg_dict})
