@@ -341,3 +341,20 @@ def test_a_failed_saves_unawaited_write_is_not_reported(mode):
     proc = subprocess.run([sys.executable, "-c", _LEFTOVER, mode], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert ("never awaited" in proc.stderr) == (mode == "plain"), proc.stderr
+
+
+def test_background_write_failures_stay_unlogged_after_a_save(tmp_path):
+    """A writing Checkpointer keeps orbax's reports of a failed background write out of the
+    log (``wait`` raises them as one line) also after a save, which silences them itself."""
+    ckpt = Checkpointer(tmp_path / "c")
+    try:
+        ckpt.save(1, {"w": jnp.ones(3)}, {"w": jnp.ones(3)}, {"config": {}})
+        ckpt.wait()
+        record = logging.LogRecord("absl", logging.ERROR, __file__, 0,
+                                   "[process=0] Failed to run 5 Handler Commit operations or the "
+                                   "Commit callback in background save thread", None, None)
+        assert not logging.getLogger("absl").filter(record)
+        other = logging.LogRecord("absl", logging.ERROR, __file__, 0, "another error", None, None)
+        assert logging.getLogger("absl").filter(other)
+    finally:
+        ckpt.close()

@@ -89,13 +89,16 @@ def _quiet_orbax():
     silenced."""
     hook = sys.unraisablehook
     sys.unraisablehook = lambda *_: None
-    logging.getLogger("absl").addFilter(_drop_worker_failure)
+    absl = logging.getLogger("absl")
+    added = _drop_worker_failure not in absl.filters    # a writing Checkpointer keeps it on
+    absl.addFilter(_drop_worker_failure)
     try:
         try:
             yield
         finally:
             sys.unraisablehook = hook
-            logging.getLogger("absl").removeFilter(_drop_worker_failure)
+            if added:
+                absl.removeFilter(_drop_worker_failure)
     except CheckpointError:
         _silence_leftovers()
         raise
